@@ -1,0 +1,676 @@
+//! Digital terrain models: windowed raster reads and bilinear height sampling.
+//!
+//! A [`Dtm`] is a north-up grid of heights read through GDAL from any raster
+//! format it supports (GeoTIFF, VRT, ASC, ...). Conventions:
+//!
+//! * Heights are returned **as stored** in the file, in metres (after
+//!   applying the band's scale/offset when the file defines them). For French
+//!   RGE ALTI® / LiDAR HD products that means orthometric heights (NGF-IGN69),
+//!   not ellipsoidal heights; nothing here converts between the two.
+//! * `heights` is row-major, row 0 at the top (north), `f32::NAN` where the
+//!   band's nodata value, a NaN or an infinity is stored.
+//! * The geotransform follows GDAL: pixel `(col, row)` covers
+//!   `x ∈ [gt0 + col·gt1, gt0 + (col+1)·gt1]`,
+//!   `y ∈ [gt3 + (row+1)·gt5, gt3 + row·gt5]` (`gt5 < 0`), and its height is
+//!   attributed to the **cell centre** `(col + 0.5, row + 0.5)`.
+//! * Only north-up rasters are supported (no rotation terms, `gt1 > 0`,
+//!   `gt5 < 0`); warp others with `gdalwarp` first.
+
+use std::path::{Path, PathBuf};
+
+use gdal::raster::{ColorInterpretation, GdalDataType, ResampleAlg};
+use gdal::{Dataset, DatasetOptions, GdalOpenFlags};
+
+use crate::crs::{Bounds2, Crs, Transformer};
+use crate::error::GeoError;
+use crate::geodesy::Ellipsoid;
+
+/// How to read a DTM.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DtmReadOptions {
+    /// Read at a coarser resolution: when the raster's cells are smaller than
+    /// this (metres, in the raster CRS's units), the window is read with
+    /// cells of at most this size. GDAL then reads from overviews when the
+    /// file has suitable ones, else decimates with *average* resampling
+    /// (nodata-aware). `None` reads at full resolution.
+    pub max_cell_size: Option<f64>,
+    /// 1-based band index (default 1).
+    pub band: usize,
+}
+
+impl Default for DtmReadOptions {
+    fn default() -> Self {
+        DtmReadOptions {
+            max_cell_size: None,
+            band: 1,
+        }
+    }
+}
+
+/// A north-up grid of heights with its georeferencing.
+#[derive(Debug, Clone)]
+pub struct Dtm {
+    heights: Vec<f32>,
+    width: usize,
+    height: usize,
+    geotransform: [f64; 6],
+    crs: Crs,
+    source: Option<PathBuf>,
+}
+
+/// An opened raster with its validated georeferencing.
+struct OpenedRaster {
+    ds: Dataset,
+    crs: Crs,
+    gt: [f64; 6],
+    size: (usize, usize),
+}
+
+fn open_raster(path: &Path, options: &DtmReadOptions) -> Result<OpenedRaster, GeoError> {
+    if let Some(m) = options.max_cell_size {
+        if !(m.is_finite() && m > 0.0) {
+            return Err(GeoError::dtm(
+                path,
+                format!("max_cell_size must be finite and > 0, got {m}"),
+            ));
+        }
+    }
+    let ds = Dataset::open_ex(
+        path,
+        DatasetOptions {
+            open_flags: GdalOpenFlags::GDAL_OF_RASTER | GdalOpenFlags::GDAL_OF_READONLY,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| {
+        GeoError::dtm(
+            path,
+            format!("cannot open as a raster ({e}); check the path and that it is a raster GDAL can read (gdalinfo)"),
+        )
+    })?;
+    let size = ds.raster_size();
+    if size.0 == 0 || size.1 == 0 {
+        return Err(GeoError::dtm(path, "raster has zero size"));
+    }
+    check_height_band(&ds, options.band, path)?;
+    let srs = ds
+        .spatial_ref()
+        .ok()
+        .filter(|s| !Crs::is_undefined_placeholder(s))
+        .ok_or_else(|| {
+            GeoError::dtm(
+            path,
+            "raster has no CRS; assign one with gdal_edit.py -a_srs EPSG:2154 (or the right code)",
+        )
+        })?;
+    let crs = Crs::from_gdal(&srs);
+    let gt = ds.geo_transform().map_err(|_| {
+        GeoError::dtm(
+            path,
+            "raster has no geotransform (it is not georeferenced); assign one with gdal_edit.py -a_ullr",
+        )
+    })?;
+    if !gt.iter().all(|v| v.is_finite()) {
+        return Err(GeoError::dtm(
+            path,
+            format!("geotransform {gt:?} is not finite"),
+        ));
+    }
+    if gt[2] != 0.0 || gt[4] != 0.0 {
+        return Err(GeoError::dtm(
+            path,
+            format!(
+                "rotated geotransform (rotation terms {}, {}) is unsupported; make it north-up with gdalwarp",
+                gt[2], gt[4]
+            ),
+        ));
+    }
+    if gt[1] <= 0.0 || gt[5] >= 0.0 {
+        return Err(GeoError::dtm(
+            path,
+            format!(
+                "only north-up rasters are supported (pixel width {} must be > 0 and pixel height {} < 0); make it north-up with gdalwarp",
+                gt[1], gt[5]
+            ),
+        ));
+    }
+    Ok(OpenedRaster { ds, crs, gt, size })
+}
+
+fn check_height_band(ds: &Dataset, band: usize, path: &Path) -> Result<(), GeoError> {
+    let count = ds.raster_count();
+    if band == 0 || band > count {
+        return Err(GeoError::dtm(
+            path,
+            format!("band {band} does not exist; the raster has {count} band(s) (bands are numbered from 1)"),
+        ));
+    }
+    let b = ds
+        .rasterband(band)
+        .map_err(|e| GeoError::dtm(path, format!("cannot access band {band}: {e}")))?;
+    let ty = b.band_type();
+    let not_height = |why: String| {
+        GeoError::dtm(
+            path,
+            format!("band {band} is not a height band: {why}; give a single-band DTM of elevations (e.g. a Float32 GeoTIFF)"),
+        )
+    };
+    if ty == GdalDataType::Unknown {
+        return Err(not_height(
+            "its data type is complex or unknown, not real numbers".into(),
+        ));
+    }
+    let ci = b.color_interpretation();
+    let colour = !matches!(
+        ci,
+        ColorInterpretation::Undefined | ColorInterpretation::GrayIndex
+    );
+    if colour {
+        return Err(not_height(format!(
+            "its colour interpretation is {} (this is an image, not elevations)",
+            ci.name()
+        )));
+    }
+    if b.color_table().is_some() {
+        return Err(not_height("it has a colour palette".into()));
+    }
+    if count >= 3 && ty == GdalDataType::UInt8 {
+        return Err(not_height(format!(
+            "it is Byte data in a {count}-band raster, which looks like an RGB image"
+        )));
+    }
+    Ok(())
+}
+
+/// Rounds `v` down, treating values within 1e-6 of an integer as that integer.
+fn snap_floor(v: f64) -> f64 {
+    let r = v.round();
+    if (v - r).abs() < 1e-6 {
+        r
+    } else {
+        v.floor()
+    }
+}
+
+fn snap_ceil(v: f64) -> f64 {
+    let r = v.round();
+    if (v - r).abs() < 1e-6 {
+        r
+    } else {
+        v.ceil()
+    }
+}
+
+/// Pixel window `(col0, row0, cols, rows)` of the cells intersecting `b`,
+/// clipped to the raster; `None` when they do not overlap.
+fn pixel_window(
+    gt: &[f64; 6],
+    size: (usize, usize),
+    b: &Bounds2,
+) -> Option<(usize, usize, usize, usize)> {
+    let (w, h) = (size.0 as f64, size.1 as f64);
+    let c0 = snap_floor((b.min_x - gt[0]) / gt[1]).clamp(0.0, w);
+    let c1 = snap_ceil((b.max_x - gt[0]) / gt[1]).clamp(0.0, w);
+    let r0 = snap_floor((b.max_y - gt[3]) / gt[5]).clamp(0.0, h);
+    let r1 = snap_ceil((b.min_y - gt[3]) / gt[5]).clamp(0.0, h);
+    if !(c1 > c0 && r1 > r0) {
+        return None;
+    }
+    Some((
+        c0 as usize,
+        r0 as usize,
+        (c1 - c0) as usize,
+        (r1 - r0) as usize,
+    ))
+}
+
+fn raster_bounds(gt: &[f64; 6], size: (usize, usize)) -> Bounds2 {
+    Bounds2 {
+        min_x: gt[0],
+        max_x: gt[0] + size.0 as f64 * gt[1],
+        max_y: gt[3],
+        min_y: gt[3] + size.1 as f64 * gt[5],
+    }
+}
+
+impl Dtm {
+    /// Reads only the part of the raster covering the square
+    /// `centre ± radius`, plus one cell of margin on each side so that
+    /// [`Dtm::sample_bilinear`] is defined over the whole square.
+    ///
+    /// * `centre` is `[x, y]` in `centre_crs` (traditional GIS order, so
+    ///   `[lon_deg, lat_deg]` for EPSG:4326).
+    /// * `radius` is in metres on the ground: when `centre_crs` is projected
+    ///   the square is built in it and its densified outline is transformed
+    ///   into the raster CRS; when `centre_crs` is geographic and the raster
+    ///   projected, the centre is transformed and the square built in the
+    ///   raster CRS; when both are geographic the radius is converted to
+    ///   degrees with the WGS 84 radii of curvature at the centre.
+    /// * The window is clipped to the raster; it is an error if it does not
+    ///   overlap the raster at all, or if every cell in it is nodata.
+    pub fn read_window(
+        path: &Path,
+        centre: [f64; 2],
+        centre_crs: &Crs,
+        radius: f64,
+        options: &DtmReadOptions,
+    ) -> Result<Dtm, GeoError> {
+        if !(centre[0].is_finite() && centre[1].is_finite()) {
+            return Err(GeoError::dtm(
+                path,
+                format!("window centre must be finite, got {centre:?}"),
+            ));
+        }
+        if !(radius.is_finite() && radius >= 0.0) {
+            return Err(GeoError::dtm(
+                path,
+                format!("window radius must be finite and >= 0 metres, got {radius}"),
+            ));
+        }
+        let raster = open_raster(path, options)?;
+        let wanted =
+            window_in_raster_crs(centre, centre_crs, radius, &raster.crs).map_err(|e| {
+                GeoError::dtm(
+                    path,
+                    format!("cannot locate the window in the raster's CRS: {e}"),
+                )
+            })?;
+        let with_margin = Bounds2 {
+            min_x: wanted.min_x - 0.5 * raster.gt[1],
+            max_x: wanted.max_x + 0.5 * raster.gt[1],
+            min_y: wanted.min_y + 0.5 * raster.gt[5],
+            max_y: wanted.max_y - 0.5 * raster.gt[5],
+        };
+        let window = pixel_window(&raster.gt, raster.size, &with_margin).ok_or_else(|| {
+            let r = raster_bounds(&raster.gt, raster.size);
+            GeoError::dtm(
+                path,
+                format!(
+                    "window x [{:.3}, {:.3}], y [{:.3}, {:.3}] (in the raster's CRS {}) lies outside the raster extent x [{:.3}, {:.3}], y [{:.3}, {:.3}]: check the CRS and centre",
+                    wanted.min_x, wanted.max_x, wanted.min_y, wanted.max_y, raster.crs,
+                    r.min_x, r.max_x, r.min_y, r.max_y
+                ),
+            )
+        })?;
+        read_pixels(path, raster, window, options)
+    }
+
+    /// Reads the whole raster (optionally decimated, see [`DtmReadOptions`]).
+    pub fn read_all(path: &Path, options: &DtmReadOptions) -> Result<Dtm, GeoError> {
+        let raster = open_raster(path, options)?;
+        let (w, h) = raster.size;
+        read_pixels(path, raster, (0, 0, w, h), options)
+    }
+
+    /// Builds a DTM from memory (tests, synthetic data). `heights` is
+    /// row-major, top row first, `NaN` for nodata; infinities are rejected.
+    /// The geotransform must be north-up (`gt1 > 0`, `gt5 < 0`, no rotation).
+    pub fn from_parts(
+        width: usize,
+        height: usize,
+        geotransform: [f64; 6],
+        crs: Crs,
+        heights: Vec<f32>,
+    ) -> Result<Dtm, GeoError> {
+        if width == 0 || height == 0 {
+            return Err(GeoError::InvalidInput(format!(
+                "DTM size must be non-zero, got {width}x{height}"
+            )));
+        }
+        if width.checked_mul(height) != Some(heights.len()) {
+            return Err(GeoError::InvalidInput(format!(
+                "DTM of {width}x{height} cells needs {} heights, got {}",
+                width.saturating_mul(height),
+                heights.len()
+            )));
+        }
+        let gt = geotransform;
+        if !gt.iter().all(|v| v.is_finite())
+            || gt[2] != 0.0
+            || gt[4] != 0.0
+            || gt[1] <= 0.0
+            || gt[5] >= 0.0
+        {
+            return Err(GeoError::InvalidInput(format!(
+                "DTM geotransform {gt:?} must be finite and north-up (gt1 > 0, gt5 < 0, gt2 = gt4 = 0)"
+            )));
+        }
+        if heights.iter().any(|h| h.is_infinite()) {
+            return Err(GeoError::InvalidInput(
+                "DTM heights must be finite or NaN (nodata), found an infinity".into(),
+            ));
+        }
+        Ok(Dtm {
+            heights,
+            width,
+            height,
+            geotransform,
+            crs,
+            source: None,
+        })
+    }
+
+    /// Number of columns.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Number of rows.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Cell size `[x, y]`, both positive, in CRS units (metres).
+    pub fn cell_size(&self) -> [f64; 2] {
+        [self.geotransform[1], -self.geotransform[5]]
+    }
+
+    /// GDAL geotransform of the grid actually held (after windowing/decimation).
+    pub fn geotransform(&self) -> [f64; 6] {
+        self.geotransform
+    }
+
+    /// The grid's CRS (the raster's own CRS).
+    pub fn crs(&self) -> &Crs {
+        &self.crs
+    }
+
+    /// The file the grid was read from, if any.
+    pub fn source_path(&self) -> Option<&Path> {
+        self.source.as_deref()
+    }
+
+    /// Heights, row-major, row 0 = north, `NaN` = nodata.
+    pub fn heights(&self) -> &[f32] {
+        &self.heights
+    }
+
+    /// Height of a cell, `None` outside the grid or for nodata.
+    pub fn height_at_cell(&self, col: usize, row: usize) -> Option<f32> {
+        if col >= self.width || row >= self.height {
+            return None;
+        }
+        let v = self.heights[row * self.width + col];
+        (!v.is_nan()).then_some(v)
+    }
+
+    /// World coordinates `[x, y]` of a cell centre.
+    pub fn cell_centre(&self, col: usize, row: usize) -> [f64; 2] {
+        let gt = &self.geotransform;
+        [
+            gt[0] + (col as f64 + 0.5) * gt[1],
+            gt[3] + (row as f64 + 0.5) * gt[5],
+        ]
+    }
+
+    /// Outer edges of the cells.
+    pub fn bounds(&self) -> Bounds2 {
+        raster_bounds(&self.geotransform, (self.width, self.height))
+    }
+
+    /// Number of nodata cells.
+    pub fn nodata_count(&self) -> usize {
+        self.heights.iter().filter(|h| h.is_nan()).count()
+    }
+
+    /// Minimum and maximum valid height, `None` if all cells are nodata.
+    pub fn height_range(&self) -> Option<(f32, f32)> {
+        self.heights
+            .iter()
+            .filter(|h| !h.is_nan())
+            .fold(None, |acc, &h| match acc {
+                None => Some((h, h)),
+                Some((lo, hi)) => Some((lo.min(h), hi.max(h))),
+            })
+    }
+
+    /// Bilinear interpolation between cell centres at `(x, y)` in the DTM's
+    /// CRS. Returns `None` for non-finite input, outside the hull of the cell
+    /// centres, or when a sample with non-zero weight is nodata (a query
+    /// exactly on a centre or on a line between two centres needs only those).
+    pub fn sample_bilinear(&self, x: f64, y: f64) -> Option<f64> {
+        if !(x.is_finite() && y.is_finite()) {
+            return None;
+        }
+        let gt = &self.geotransform;
+        let fx = (x - gt[0]) / gt[1] - 0.5;
+        let fy = (y - gt[3]) / gt[5] - 0.5;
+        let (wm, hm) = ((self.width - 1) as f64, (self.height - 1) as f64);
+        // Tolerate rounding right on the hull edge.
+        let eps = 1e-9;
+        if fx < -eps || fy < -eps || fx > wm + eps || fy > hm + eps {
+            return None;
+        }
+        let fx = fx.clamp(0.0, wm);
+        let fy = fy.clamp(0.0, hm);
+        let c0 = (fx.floor() as usize).min(self.width - 1);
+        let r0 = (fy.floor() as usize).min(self.height - 1);
+        let tx = fx - c0 as f64;
+        let ty = fy - r0 as f64;
+        let c1 = (c0 + 1).min(self.width - 1);
+        let r1 = (r0 + 1).min(self.height - 1);
+        let mut sum = 0.0;
+        for (c, r, w) in [
+            (c0, r0, (1.0 - tx) * (1.0 - ty)),
+            (c1, r0, tx * (1.0 - ty)),
+            (c0, r1, (1.0 - tx) * ty),
+            (c1, r1, tx * ty),
+        ] {
+            if w == 0.0 {
+                continue;
+            }
+            let v = self.heights[r * self.width + c];
+            if v.is_nan() {
+                return None;
+            }
+            sum += w * v as f64;
+        }
+        Some(sum)
+    }
+}
+
+/// The requested square expressed as bounds in the raster's CRS.
+fn window_in_raster_crs(
+    centre: [f64; 2],
+    centre_crs: &Crs,
+    radius: f64,
+    raster_crs: &Crs,
+) -> Result<Bounds2, GeoError> {
+    if centre_crs.is_same(raster_crs) {
+        return Bounds2::around(centre[0], centre[1], radius);
+    }
+    let t = Transformer::new(centre_crs, raster_crs)?;
+    if centre_crs.is_geographic() && raster_crs.is_projected() {
+        let c = t.transform_point([centre[0], centre[1], 0.0])?;
+        return Bounds2::around(c[0], c[1], radius);
+    }
+    let square = if centre_crs.is_geographic() {
+        let lat = centre[1].to_radians();
+        let ell = Ellipsoid::WGS84;
+        let dlat = (radius / ell.meridian_radius(lat)).to_degrees();
+        let dlon = (radius / (ell.prime_vertical_radius(lat) * lat.cos().max(1e-6))).to_degrees();
+        Bounds2::new(
+            centre[0] - dlon,
+            centre[1] - dlat,
+            centre[0] + dlon,
+            centre[1] + dlat,
+        )?
+    } else {
+        Bounds2::around(centre[0], centre[1], radius)?
+    };
+    t.transform_bounds(&square)
+}
+
+fn read_pixels(
+    path: &Path,
+    raster: OpenedRaster,
+    window: (usize, usize, usize, usize),
+    options: &DtmReadOptions,
+) -> Result<Dtm, GeoError> {
+    let (c0, r0, cols, rows) = window;
+    let gt = raster.gt;
+    let (out_w, out_h) = match options.max_cell_size {
+        // Never finer than the source: clamp to the window's own size.
+        Some(m) => (
+            ((cols as f64 * gt[1] / m).ceil() as usize).clamp(1, cols),
+            ((rows as f64 * -gt[5] / m).ceil() as usize).clamp(1, rows),
+        ),
+        _ => (cols, rows),
+    };
+    let band = raster
+        .ds
+        .rasterband(options.band)
+        .map_err(|e| GeoError::dtm(path, format!("cannot access band {}: {e}", options.band)))?;
+    let alg = if (out_w, out_h) == (cols, rows) {
+        ResampleAlg::NearestNeighbour
+    } else {
+        ResampleAlg::Average
+    };
+    let buf = band
+        .read_as::<f32>(
+            (c0 as isize, r0 as isize),
+            (cols, rows),
+            (out_w, out_h),
+            Some(alg),
+        )
+        .map_err(|e| {
+            GeoError::dtm(
+                path,
+                format!("cannot read cells {cols}x{rows} at column {c0}, row {r0}: {e}"),
+            )
+        })?;
+    let (_, mut heights) = buf.into_shape_and_vec();
+    let nodata = band.no_data_value();
+    let scale = band.scale().unwrap_or(1.0);
+    let offset = band.offset().unwrap_or(0.0);
+    let rescale = scale != 1.0 || offset != 0.0;
+    let mut infinite = 0usize;
+    for v in heights.iter_mut() {
+        let is_nodata = v.is_nan() || nodata.is_some_and(|nd| *v == nd as f32);
+        if is_nodata {
+            *v = f32::NAN;
+        } else if v.is_infinite() {
+            infinite += 1;
+            *v = f32::NAN;
+        } else if rescale {
+            *v = (*v as f64 * scale + offset) as f32;
+        }
+    }
+    if infinite > 0 {
+        tracing::warn!(
+            "DTM '{}': {infinite} cell(s) hold an infinite height; treated as nodata",
+            path.display()
+        );
+    }
+    let new_gt = [
+        gt[0] + c0 as f64 * gt[1],
+        gt[1] * cols as f64 / out_w as f64,
+        0.0,
+        gt[3] + r0 as f64 * gt[5],
+        0.0,
+        gt[5] * rows as f64 / out_h as f64,
+    ];
+    let dtm = Dtm {
+        heights,
+        width: out_w,
+        height: out_h,
+        geotransform: new_gt,
+        crs: raster.crs,
+        source: Some(path.to_path_buf()),
+    };
+    if dtm.nodata_count() == dtm.heights.len() {
+        let b = dtm.bounds();
+        return Err(GeoError::dtm(
+            path,
+            format!(
+                "DTM window is all nodata (x [{:.3}, {:.3}], y [{:.3}, {:.3}], nodata value {nodata:?}): the site may be in a hole of the DTM; check the centre and the nodata value",
+                b.min_x, b.max_x, b.min_y, b.max_y
+            ),
+        ));
+    }
+    Ok(dtm)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plane_dtm() -> Dtm {
+        let (w, h) = (4, 3);
+        let gt = [1000.0, 2.0, 0.0, 5000.0, 0.0, -2.0];
+        let mut z = Vec::new();
+        for r in 0..h {
+            for c in 0..w {
+                let x = gt[0] + (c as f64 + 0.5) * gt[1];
+                let y = gt[3] + (r as f64 + 0.5) * gt[5];
+                z.push((10.0 + 0.5 * (x - 1000.0) - 0.25 * (y - 5000.0)) as f32);
+            }
+        }
+        z[2 * w + 3] = f32::NAN; // bottom-right cell
+        Dtm::from_parts(w, h, gt, Crs::from_epsg(2154).unwrap(), z).unwrap()
+    }
+
+    #[test]
+    fn bilinear_on_plane() {
+        let d = plane_dtm();
+        let f = |x: f64, y: f64| 10.0 + 0.5 * (x - 1000.0) - 0.25 * (y - 5000.0);
+        for &(x, y) in &[
+            (1001.0, 4999.0),
+            (1002.3, 4997.1),
+            (1004.0, 4996.0),
+            (1006.0, 4999.0),
+        ] {
+            let v = d.sample_bilinear(x, y).unwrap();
+            assert!((v - f(x, y)).abs() < 1e-5, "({x},{y}) {v} vs {}", f(x, y));
+        }
+        // Outside the hull of centres.
+        assert_eq!(d.sample_bilinear(1000.9, 4999.0), None);
+        assert_eq!(d.sample_bilinear(1001.0, 4999.1), None);
+        assert_eq!(d.sample_bilinear(f64::NAN, 4999.0), None);
+        // Needs the nodata cell (centre 1007, 4995).
+        assert_eq!(d.sample_bilinear(1006.5, 4995.5), None);
+        // On the line between two valid centres next to nodata: fine.
+        assert!(d.sample_bilinear(1005.0, 4997.0).is_some());
+        assert_eq!(d.nodata_count(), 1);
+        assert_eq!(d.height_at_cell(3, 2), None);
+        assert_eq!(d.height_at_cell(4, 0), None);
+        assert_eq!(d.cell_centre(0, 0), [1001.0, 4999.0]);
+        assert_eq!(d.cell_size(), [2.0, 2.0]);
+        assert_eq!(
+            d.bounds(),
+            Bounds2::new(1000.0, 4994.0, 1008.0, 5000.0).unwrap()
+        );
+        assert!(d.height_range().is_some());
+    }
+
+    #[test]
+    fn from_parts_validates() {
+        let crs = Crs::from_epsg(2154).unwrap();
+        let gt = [0.0, 1.0, 0.0, 0.0, 0.0, -1.0];
+        assert!(Dtm::from_parts(2, 2, gt, crs.clone(), vec![0.0; 3]).is_err());
+        assert!(Dtm::from_parts(0, 2, gt, crs.clone(), vec![]).is_err());
+        assert!(Dtm::from_parts(
+            1,
+            1,
+            [0.0, 1.0, 0.1, 0.0, 0.0, -1.0],
+            crs.clone(),
+            vec![0.0]
+        )
+        .is_err());
+        assert!(Dtm::from_parts(1, 1, gt, crs.clone(), vec![f32::INFINITY]).is_err());
+        let one = Dtm::from_parts(1, 1, gt, crs, vec![7.0]).unwrap();
+        assert_eq!(one.sample_bilinear(0.5, -0.5), Some(7.0));
+        assert_eq!(one.sample_bilinear(0.6, -0.5), None);
+    }
+
+    #[test]
+    fn window_snapping() {
+        let gt = [100.0, 2.0, 0.0, 1000.0, 0.0, -2.0];
+        let b = Bounds2::new(110.0, 980.0, 120.0, 990.0).unwrap();
+        assert_eq!(pixel_window(&gt, (50, 50), &b), Some((5, 5, 5, 5)));
+        let b = Bounds2::new(90.0, 900.0, 101.0, 1100.0).unwrap();
+        assert_eq!(pixel_window(&gt, (50, 50), &b), Some((0, 0, 1, 50)));
+        let b = Bounds2::new(300.0, 900.0, 301.0, 1100.0).unwrap();
+        assert_eq!(pixel_window(&gt, (50, 50), &b), None);
+    }
+}
