@@ -1,0 +1,34 @@
+use std::path::PathBuf;
+
+/// What can go wrong while generating or writing a synthetic site.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    /// The output folder could not be created.
+    #[error("cannot create output folder '{}': {source}", path.display())]
+    CreateDir {
+        /// The folder.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A file could not be written.
+    #[error("cannot write '{}': {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The manifest could not be serialised.
+    #[error("cannot serialise the site manifest: {0}")]
+    Json(serde_json::Error),
+    /// A GIS file could not be written.
+    #[error(transparent)]
+    Geo(#[from] sitecast_geo::GeoError),
+    /// The camera could not be built or written.
+    #[error(transparent)]
+    Camera(#[from] sitecast_camera::CameraError),
+    /// The camera file could not be written.
+    #[error(transparent)]
+    CameraFile(#[from] sitecast_camera::CameraFileError),
+}

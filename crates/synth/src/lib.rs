@@ -1,0 +1,33 @@
+//! Deterministic synthetic camera sites for tests, benchmarks and the demo.
+//!
+//! A site is what a GIS engineer would bring for a new camera, with the answer known:
+//! a DTM GeoTIFF in Lambert-93 (hills, a valley, a slope, a flat platform, nodata holes),
+//! an LOD1 building layer in a GeoPackage with BD TOPO-like attributes (`ID`, `HAUTEUR`,
+//! footprint Z = gutter altitude), the true camera (`camera.json` with its pose) and a
+//! `site.json` manifest holding the ground truth (every building's area, base and gutter
+//! altitude; the DTM's holes). The same seed always gives the same site.
+//!
+//! ```
+//! use sitecast_synth::{Site, SiteSize, SiteSpec};
+//!
+//! let site = Site::generate(SiteSpec { seed: 1, size: SiteSize::Small }).unwrap();
+//! let (width, height, _geotransform, heights) = site.dtm_grid();
+//! assert_eq!((width, height), (800, 800));
+//! assert_eq!(heights.len(), width * height);
+//! // The camera stands on a mast above the flat platform at the site centre.
+//! let pose = &site.camera.pose.as_ref().unwrap().pose;
+//! assert!((pose.centre().z - site.terrain.height(0.0, 0.0) - 12.0).abs() < 1e-9);
+//! ```
+
+mod buildings;
+mod error;
+mod site;
+mod terrain;
+
+pub use buildings::{plan_buildings, ring_area, BuildingKind, BuildingPlan, LocalPolygon, Quirk};
+pub use error::SynthError;
+pub use site::{
+    BuildingTruth, Site, SiteFiles, SiteSize, SiteSpec, BUILDING_LAYER, CAMERA_YAW_PITCH_ROLL_DEG,
+    MAST_HEIGHT_M, NODATA, SITE_CENTRE, SITE_CRS, VERTICAL_REFERENCE,
+};
+pub use terrain::{Hole, TerrainModel, BASE_ALTITUDE_M, FLAT_RADIUS_M};
