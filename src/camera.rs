@@ -1,0 +1,97 @@
+//! `sitecast camera`: inspect and convert camera files.
+
+use std::path::PathBuf;
+
+use clap::Subcommand;
+use sitecast_camera::{CameraFile, FileFormat};
+
+use crate::failure::Failure;
+
+#[derive(Subcommand)]
+pub enum CameraCommand {
+    /// Print a camera file's intrinsics, fields of view and pose.
+    Show {
+        /// camera.json or OpenCV FileStorage YAML (.yml/.yaml).
+        file: PathBuf,
+    },
+    /// Convert between camera.json and OpenCV FileStorage YAML, chosen by the extensions.
+    ///
+    /// YAML holds only the intrinsics (camera_matrix, distortion_coefficients, image size):
+    /// converting a posed camera.json to YAML drops the pose, and the command says so.
+    Convert {
+        /// Input camera file.
+        input: PathBuf,
+        /// Output camera file (.json, .yml or .yaml).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+pub fn run(command: CameraCommand) -> Result<(), Failure> {
+    match command {
+        CameraCommand::Show { file } => {
+            let camera = CameraFile::read(&file).map_err(Failure::bad_input)?;
+            print!("{}", describe(&camera));
+            Ok(())
+        }
+        CameraCommand::Convert { input, out } => {
+            let camera = CameraFile::read(&input).map_err(Failure::bad_input)?;
+            let to_yaml = matches!(FileFormat::of_path(&out), Ok(FileFormat::OpenCvYaml));
+            if to_yaml && camera.pose.is_some() {
+                tracing::warn!(
+                    "OpenCV YAML holds intrinsics only: the pose in '{}' is not written",
+                    input.display()
+                );
+            }
+            camera.write(&out).map_err(Failure::failed)?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+    }
+}
+
+/// A human-readable summary of a camera.
+fn describe(camera: &CameraFile) -> String {
+    let m = &camera.model;
+    let [w, h] = m.image_size();
+    let fov = |pixels: u32, f: f64| (2.0 * (0.5 * pixels as f64 / f).atan()).to_degrees();
+    let d = m.distortion();
+    let mut s = format!(
+        "image        {w} × {h} px\n\
+         focal        fx {:.3}  fy {:.3} px (field of view {:.2}° × {:.2}°, undistorted)\n\
+         principal    cx {:.3}  cy {:.3} px  skew {}\n\
+         distortion   k1 {}  k2 {}  p1 {}  p2 {}  k3 {}\n",
+        m.fx(),
+        m.fy(),
+        fov(w, m.fx()),
+        fov(h, m.fy()),
+        m.cx(),
+        m.cy(),
+        m.skew(),
+        d.k1,
+        d.k2,
+        d.p1,
+        d.p2,
+        d.k3
+    );
+    match &camera.pose {
+        Some(geo) => {
+            let c = geo.pose.centre();
+            let [yaw, pitch, roll] = geo.pose.yaw_pitch_roll_deg();
+            s += &format!(
+                "pose         {} ({})\n\
+                 position     x {:.3}  y {:.3}  z {:.3} m\n\
+                 orientation  yaw {yaw:.4}°  pitch {pitch:.4}°  roll {roll:.4}°\n",
+                geo.crs,
+                geo.vertical_reference
+                    .as_deref()
+                    .unwrap_or("vertical reference not stated"),
+                c.x,
+                c.y,
+                c.z
+            );
+        }
+        None => s += "pose         none (not georeferenced yet)\n",
+    }
+    s
+}

@@ -1,0 +1,78 @@
+//! `sitecast`: GIS data and calibration photos in, what a camera-based visibility meter needs out.
+//!
+//! `main` parses the command line, sets up logging, calls [`run`] and maps the outcome to the
+//! exit status: 0 success, 1 failure, 2 bad input or usage (clap's own usage errors exit 2 too).
+
+mod camera;
+mod failure;
+mod progress;
+mod synth;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use failure::Failure;
+
+/// Turns GIS data and calibration photos into a calibrated, georeferenced camera, a 3D model of
+/// its surroundings, depth and Lambertian maps, and visibility estimates.
+#[derive(Parser)]
+#[command(name = "sitecast", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    /// More detail on stderr (-v: debug, -vv: trace).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Only errors on stderr; no progress bars.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Generate synthetic data with a known answer (sites for tests, benchmarks and the demo).
+    #[command(subcommand)]
+    Synth(synth::SynthCommand),
+    /// Inspect and convert camera files (camera.json, OpenCV FileStorage YAML).
+    #[command(subcommand)]
+    Camera(camera::CameraCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.verbose, cli.quiet);
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(failure) => {
+            eprintln!("error: {failure}");
+            failure.exit_code()
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    let ui = progress::Ui::new(cli.quiet);
+    match cli.command {
+        Command::Synth(command) => synth::run(command, &ui),
+        Command::Camera(command) => camera::run(command),
+    }
+}
+
+/// Logs go to stderr so that stdout stays clean for results; `RUST_LOG` overrides the level.
+fn init_logging(verbose: u8, quiet: bool) {
+    let level = match (quiet, verbose) {
+        (true, _) => "error",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        (false, _) => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .init();
+}

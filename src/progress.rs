@@ -1,0 +1,32 @@
+//! Progress display on stderr: spinners for long steps, hidden when quiet or not on a terminal.
+
+use std::time::Duration;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// The user interface of a run: whether progress is shown.
+pub struct Ui {
+    quiet: bool,
+}
+
+impl Ui {
+    /// `quiet` hides every progress display.
+    pub fn new(quiet: bool) -> Self {
+        Ui { quiet }
+    }
+
+    /// A spinner for a step of unknown length; call `finish_and_clear` when done. indicatif
+    /// draws nothing when stderr is not a terminal, so logs and CI output stay clean.
+    pub fn step(&self, message: &str) -> ProgressBar {
+        if self.quiet {
+            return ProgressBar::hidden();
+        }
+        let bar = ProgressBar::new_spinner().with_message(message.to_string());
+        bar.set_style(
+            ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
+                .expect("the spinner template is valid"),
+        );
+        bar.enable_steady_tick(Duration::from_millis(120));
+        bar
+    }
+}

@@ -1,0 +1,6 @@
+//! End-to-end tests of the `sitecast` program: one binary, one module per area, regression
+//! tests named after the issue they cover.
+
+mod camera;
+mod synth;
+mod util;
