@@ -70,6 +70,7 @@ impl Crs {
     /// compound codes `"EPSG:2154+5720"`, WKT, PROJ strings `"+proj=..."`,
     /// PROJJSON, `"WGS84"`, ...
     pub fn from_user_input(def: &str) -> Result<Crs, GeoError> {
+        crate::gdal_messages::route_to_tracing();
         let trimmed = def.trim();
         if trimmed.is_empty() {
             return Err(GeoError::Crs {
@@ -90,6 +91,7 @@ impl Crs {
 
     /// The CRS with the given EPSG code.
     pub fn from_epsg(code: u32) -> Result<Crs, GeoError> {
+        crate::gdal_messages::route_to_tracing();
         let srs = SpatialRef::from_epsg(code).map_err(|e| GeoError::Crs {
             definition: format!("EPSG:{code}"),
             reason: format!("{e}; is this a valid EPSG code?"),

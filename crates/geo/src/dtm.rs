@@ -255,6 +255,7 @@ impl Dtm {
         radius: f64,
         options: &DtmReadOptions,
     ) -> Result<Dtm, GeoError> {
+        crate::gdal_messages::route_to_tracing();
         if !(centre[0].is_finite() && centre[1].is_finite()) {
             return Err(GeoError::dtm(
                 path,
@@ -297,6 +298,7 @@ impl Dtm {
 
     /// Reads the whole raster (optionally decimated, see [`DtmReadOptions`]).
     pub fn read_all(path: &Path, options: &DtmReadOptions) -> Result<Dtm, GeoError> {
+        crate::gdal_messages::route_to_tracing();
         let raster = open_raster(path, options)?;
         let (w, h) = raster.size;
         read_pixels(path, raster, (0, 0, w, h), options)

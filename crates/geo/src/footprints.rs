@@ -134,6 +134,7 @@ pub fn read_footprints(
     window: Option<&Bounds2>,
     site_crs: &Crs,
 ) -> Result<FootprintSet, GeoError> {
+    crate::gdal_messages::route_to_tracing();
     if let Some(w) = window {
         if ![w.min_x, w.min_y, w.max_x, w.max_y]
             .iter()

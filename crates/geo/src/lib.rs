@@ -35,6 +35,7 @@ pub mod crs;
 pub mod dtm;
 pub mod error;
 pub mod footprints;
+mod gdal_messages;
 pub mod geodesy;
 pub mod local_frame;
 pub mod write;

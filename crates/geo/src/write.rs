@@ -44,6 +44,7 @@ pub fn write_geotiff_f32(
     data: &[f32],
     nodata: Option<f64>,
 ) -> Result<(), GeoError> {
+    crate::gdal_messages::route_to_tracing();
     if width == 0 || height == 0 {
         return Err(GeoError::write(
             path,
@@ -150,6 +151,7 @@ pub fn write_footprints_gpkg(
     fields: &[(String, FieldKind)],
     features: &[FootprintFeature],
 ) -> Result<(), GeoError> {
+    crate::gdal_messages::route_to_tracing();
     if layer.trim().is_empty() {
         return Err(GeoError::write(path, "layer name must not be empty"));
     }

@@ -431,15 +431,34 @@ mod tests {
     }
 
     #[test]
-    fn scattered_houses_do_not_overlap() {
+    fn scattered_houses_keep_clear_of_every_other_building() {
         let p = plans();
-        let circles: Vec<_> = p.iter().map(bounding_circle).collect();
-        for (i, a) in circles.iter().enumerate() {
-            for b in &circles[i + 1..] {
-                let gap = (a.0[0] - b.0[0]).hypot(a.0[1] - b.0[1]) - a.1 - b.1;
-                // The terraced row touches on purpose; every other pair keeps its distance.
-                assert!(gap > -10.0, "buildings overlap by {gap} m");
+        for (i, house) in p
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.kind == BuildingKind::House)
+        {
+            let (c, r) = bounding_circle(house);
+            for (j, other) in p.iter().enumerate() {
+                if i == j {
+                    continue;
+                }
+                let (d, s) = bounding_circle(other);
+                let gap = (c[0] - d[0]).hypot(c[1] - d[1]) - r - s;
+                assert!(gap > 5.0, "{} is {gap} m from {}", house.id, other.id);
             }
+        }
+    }
+
+    #[test]
+    fn keep_out_zones_are_respected() {
+        let p = plan_buildings(1, 20.0, 2000.0, 40, |e, _| e > 0.0);
+        for house in p.iter().filter(|b| b.kind == BuildingKind::House) {
+            assert!(
+                house.vertices().all(|v| v[0] <= 0.0),
+                "{} is in the keep-out zone",
+                house.id
+            );
         }
     }
 }
