@@ -16,4 +16,5 @@
 //! assert_eq!(views.target.object_points().len(), 6);
 //! ```
 
+pub mod lm;
 pub mod views;
