@@ -105,3 +105,108 @@ fn issue2_usage_errors_exit_2() {
     assert_success(&help);
     assert!(stdout(&help).contains("synth"));
 }
+
+#[test]
+fn issue3_synth_views_writes_valid_views_json() {
+    use sitecast_calib::views::{GpsPosition, ViewsFile};
+
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("views");
+    let camera = fixtures().join("site-small").join("camera.json");
+    let run = sitecast!("synth", "views", "--camera", &camera, "--out", &out, "--views", "12");
+    assert_success(&run);
+    assert!(stdout(&run).contains("views.json"), "{}", stdout(&run));
+    assert_eq!(listing(&out), ["truth.json", "views.json"]);
+
+    let views = ViewsFile::read(&out.join("views.json")).unwrap();
+    assert_eq!(views.image_size, [1280, 720]);
+    assert_eq!(views.views.len(), 12);
+    assert_eq!(views.target.corner_count(), 48);
+    assert_eq!(views.gps_crs.as_deref(), Some("EPSG:2154"));
+    assert_eq!(views.gps_sigma_m, Some(0.02));
+    assert!(views.all_views_have_antennas());
+    assert!(views.views.iter().all(|v| v.image.is_none()));
+    // The camera stands at the fixture's position, give or take the GPS noise.
+    let Some(GpsPosition::Projected { x, y, z }) = views.camera_position else {
+        panic!("{:?}", views.camera_position);
+    };
+    assert!((x - 628000.0).abs() < 0.1 && (y - 6848000.0).abs() < 0.1 && (z - 172.0).abs() < 0.1);
+
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap()).unwrap();
+    assert_eq!(truth["views"].as_array().unwrap().len(), 12);
+    assert!(truth["generator"]
+        .as_str()
+        .unwrap()
+        .starts_with("sitecast synth views"));
+
+    // The same seed writes the same file; EPSG:4979 on request.
+    let again = dir.path().join("again");
+    assert_success(&sitecast!(
+        "synth", "views", "--camera", &camera, "--out", &again, "--views", "12", "-q"
+    ));
+    assert!(
+        std::fs::read(out.join("views.json")).unwrap()
+            == std::fs::read(again.join("views.json")).unwrap()
+    );
+    let geodetic = dir.path().join("geodetic");
+    assert_success(&sitecast!(
+        "synth",
+        "views",
+        "--camera",
+        &camera,
+        "--out",
+        &geodetic,
+        "--views",
+        "5",
+        "--geodetic-gps",
+        "--geoid-offset",
+        "44.6"
+    ));
+    let views = ViewsFile::read(&geodetic.join("views.json")).unwrap();
+    assert_eq!(views.gps_crs.as_deref(), Some("EPSG:4979"));
+    assert!(matches!(views.views[0].antenna, Some(GpsPosition::Geodetic { h, .. }) if h > 200.0));
+}
+
+#[test]
+fn issue3_synth_views_refuses_bad_input_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let unposed = dir.path().join("unposed.json");
+    let text = std::fs::read_to_string(fixtures().join("site-small").join("camera.json")).unwrap();
+    let mut camera: serde_json::Value = serde_json::from_str(&text).unwrap();
+    camera.as_object_mut().unwrap().remove("pose");
+    std::fs::write(&unposed, camera.to_string()).unwrap();
+    let out = dir.path().join("out");
+
+    let run = sitecast!("synth", "views", "--camera", &unposed, "--out", &out);
+    assert_bad_input(&run);
+    assert!(
+        stderr(&run).contains("unposed.json") && stderr(&run).contains("pose"),
+        "{}",
+        stderr(&run)
+    );
+    assert!(!out.exists());
+
+    let posed = fixtures().join("site-small").join("camera.json");
+    for (option, value, message) in [
+        ("--noise", "-0.5", "noise"),
+        ("--views", "2", "at least 3"),
+        ("--gps-sigma", "0", "GPS noise"),
+        ("--outliers", "40", "outliers"),
+    ] {
+        let run = sitecast!("synth", "views", "--camera", &posed, "--out", &out, option, value);
+        assert_bad_input(&run);
+        assert!(stderr(&run).contains(message), "{option}: {}", stderr(&run));
+        assert!(!out.exists(), "{option} wrote files");
+    }
+    let missing = sitecast!(
+        "synth",
+        "views",
+        "--camera",
+        dir.path().join("none.json"),
+        "--out",
+        &out
+    );
+    assert_bad_input(&missing);
+    assert!(!out.exists());
+}

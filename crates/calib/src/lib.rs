@@ -16,5 +16,13 @@
 //! assert_eq!(views.target.object_points().len(), 6);
 //! ```
 
+pub mod detect;
+pub mod error;
+pub mod georef;
+pub mod intrinsics;
 pub mod lm;
+pub mod pnp;
+pub mod projection;
+pub mod registration;
 pub mod views;
+pub mod zhang;

@@ -211,9 +211,16 @@ fn damped(h: &DMatrix<f64>, lambda: f64) -> DMatrix<f64> {
     m
 }
 
+/// A solved step: the global step, each block's step, and the reduced (Schur) matrix.
+struct Step {
+    global: DVector<f64>,
+    blocks: Vec<DVector<f64>>,
+    schur: DMatrix<f64>,
+}
+
 /// Solves the arrow system by the Schur complement; returns the steps, or `None` if a block or
 /// the reduced system is not positive definite.
-fn solve(normal: &Normal, lambda: f64) -> Option<(DVector<f64>, Vec<DVector<f64>>, DMatrix<f64>)> {
+fn solve(normal: &Normal, lambda: f64) -> Option<Step> {
     let mut s = damped(&normal.h_gg, lambda);
     let mut rhs = normal.b_g.clone();
     let mut inverses = Vec::with_capacity(normal.h_ii.len());
@@ -232,7 +239,11 @@ fn solve(normal: &Normal, lambda: f64) -> Option<(DVector<f64>, Vec<DVector<f64>
         .zip(&normal.b_i)
         .map(|((inv, h_gi), b_i)| inv * (b_i - h_gi.tr_mul(&dg)))
         .collect();
-    Some((dg, steps, s))
+    Some(Step {
+        global: dg,
+        blocks: steps,
+        schur: s,
+    })
 }
 
 /// Minimises the problem's cost from the given start.
@@ -249,7 +260,12 @@ pub fn minimise(
     let mut iterations = 0;
     while iterations < settings.max_iterations {
         iterations += 1;
-        let Some((dg, db, _)) = solve(&normal, lambda) else {
+        let Some(Step {
+            global: dg,
+            blocks: db,
+            ..
+        }) = solve(&normal, lambda)
+        else {
             lambda *= nu;
             nu *= 2.0;
             if lambda > 1e16 {
@@ -302,7 +318,7 @@ pub fn minimise(
             }
         }
     }
-    let global_covariance = solve(&normal, 0.0).and_then(|(_, _, s)| s.try_inverse());
+    let global_covariance = solve(&normal, 0.0).and_then(|step| step.schur.try_inverse());
     Solution {
         global,
         blocks,

@@ -294,7 +294,7 @@ impl ViewsFile {
                     && c[0] <= w as f64 - 1.0 + margin
                     && c[1] >= -margin
                     && c[1] <= h as f64 - 1.0 + margin;
-                if !(c[0].is_finite() && c[1].is_finite()) || !inside {
+                if !(c[0].is_finite() && c[1].is_finite() && inside) {
                     return Err(invalid(
                         item(&format!(".corners[{k}]")),
                         format!("[{}, {}] is not a pixel of the {w}×{h} image", c[0], c[1]),

@@ -19,6 +19,14 @@ pub enum SynthError {
         /// Why.
         source: std::io::Error,
     },
+    /// What was asked for cannot be generated (bad numbers, a camera without pose).
+    #[error("synthetic data: {item}: {reason}")]
+    InvalidSpec {
+        /// The option or input at fault.
+        item: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// The manifest could not be serialised.
     #[error("cannot serialise the site manifest: {0}")]
     Json(serde_json::Error),

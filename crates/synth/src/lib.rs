@@ -7,6 +7,10 @@
 //! `site.json` manifest holding the ground truth (every building's area, base and gutter
 //! altitude; the DTM's holes). The same seed always gives the same site.
 //!
+//! For a site's camera, [`generate_views`] simulates the calibration field protocol: the
+//! `views.json` a calibration reads (noisy chessboard corners and GPS positions) and the truth
+//! behind it.
+//!
 //! ```
 //! use sitecast_synth::{Site, SiteSize, SiteSpec};
 //!
@@ -19,11 +23,14 @@
 //! assert!((pose.centre().z - site.terrain.height(0.0, 0.0) - 12.0).abs() < 1e-9);
 //! ```
 
+pub mod board_image;
 mod buildings;
 mod error;
 mod site;
 mod terrain;
+mod views;
 
+pub use board_image::{render_board, BoardImageOptions};
 pub use buildings::{plan_buildings, ring_area, BuildingKind, BuildingPlan, LocalPolygon, Quirk};
 pub use error::SynthError;
 pub use site::{
@@ -31,3 +38,6 @@ pub use site::{
     MAST_HEIGHT_M, NODATA, SITE_CENTRE, SITE_CRS, VERTICAL_REFERENCE,
 };
 pub use terrain::{Hole, TerrainModel, BASE_ALTITUDE_M, FLAT_RADIUS_M};
+pub use views::{
+    generate_views, write_views, GpsFrame, SyntheticViews, ViewsFiles, ViewsSpec, ViewsTruth,
+};
