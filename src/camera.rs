@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::Subcommand;
+use sitecast_calib::registration::registration_error;
 use sitecast_camera::{CameraFile, FileFormat};
 
 use crate::failure::Failure;
@@ -13,6 +14,25 @@ pub enum CameraCommand {
     Show {
         /// camera.json or OpenCV FileStorage YAML (.yml/.yaml).
         file: PathBuf,
+    },
+    /// Registration error between two posed cameras, in pixels: where the world points seen
+    /// by the first camera's pixels land in the second.
+    ///
+    /// Points along the first camera's ray through every grid pixel, at each distance, are
+    /// projected through the second camera; the RMS and largest pixel offsets are printed per
+    /// distance. This is what matters for a camera site: whether the 3D model of the
+    /// surroundings lands on the right pixels (an error in cy and one in pitch look alike).
+    Compare {
+        /// The reference camera (e.g. the previous calibration, or the truth).
+        reference: PathBuf,
+        /// The camera to judge.
+        other: PathBuf,
+        /// Distances from the reference camera, metres.
+        #[arg(long, value_delimiter = ',', default_value = "50,500,5000")]
+        distances: Vec<f64>,
+        /// Grid step over the image, pixels.
+        #[arg(long, default_value_t = 16.0)]
+        step: f64,
     },
     /// Convert between camera.json and OpenCV FileStorage YAML, chosen by the extensions.
     ///
@@ -32,6 +52,49 @@ pub fn run(command: CameraCommand) -> Result<(), Failure> {
         CameraCommand::Show { file } => {
             let camera = CameraFile::read(&file).map_err(Failure::bad_input)?;
             print!("{}", describe(&camera));
+            Ok(())
+        }
+        CameraCommand::Compare {
+            reference,
+            other,
+            distances,
+            step,
+        } => {
+            if let Some(d) = distances.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
+                return Err(Failure::usage(format!(
+                    "--distances: {d} is not a positive number of metres"
+                )));
+            }
+            if !(step.is_finite() && step >= 1.0) {
+                return Err(Failure::usage(format!(
+                    "--step {step}: must be at least 1 pixel"
+                )));
+            }
+            let a = CameraFile::read(&reference).map_err(Failure::bad_input)?;
+            let b = CameraFile::read(&other).map_err(Failure::bad_input)?;
+            for (file, camera) in [(&reference, &a), (&other, &b)] {
+                if camera.pose.is_none() {
+                    return Err(Failure::usage(format!(
+                        "camera '{}' has no pose: registration needs two posed cameras",
+                        file.display()
+                    )));
+                }
+            }
+            if let (Some(pa), Some(pb)) = (&a.pose, &b.pose) {
+                if pa.crs != pb.crs {
+                    return Err(Failure::usage(format!(
+                        "the cameras are posed in different CRSs ({} and {})",
+                        pa.crs, pb.crs
+                    )));
+                }
+            }
+            println!("distance_m,rms_px,max_px,points");
+            for s in registration_error(&a, &b, &distances, step) {
+                println!(
+                    "{},{:.4},{:.4},{}",
+                    s.distance_m, s.rms_px, s.max_px, s.points
+                );
+            }
             Ok(())
         }
         CameraCommand::Convert { input, out } => {

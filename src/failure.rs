@@ -18,6 +18,12 @@ impl Failure {
         Failure::BadInput(Box::new(error))
     }
 
+    /// Bad input described by a message alone (an option out of range, data that cannot
+    /// work): the message names the item and the reason.
+    pub fn usage(message: impl Into<String>) -> Self {
+        Failure::BadInput(message.into().into())
+    }
+
     /// Wraps an error not caused by the input.
     pub fn failed(error: impl std::error::Error + 'static) -> Self {
         Failure::Failed(Box::new(error))

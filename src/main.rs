@@ -3,6 +3,7 @@
 //! `main` parses the command line, sets up logging, calls [`run`] and maps the outcome to the
 //! exit status: 0 success, 1 failure, 2 bad input or usage (clap's own usage errors exit 2 too).
 
+mod calibrate;
 mod camera;
 mod failure;
 mod progress;
@@ -34,6 +35,9 @@ enum Command {
     /// Generate synthetic data with a known answer (sites for tests, benchmarks and the demo).
     #[command(subcommand)]
     Synth(synth::SynthCommand),
+    /// Calibrate the camera: intrinsics, georeferenced pose, GCP resection, target detection.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
     /// Inspect and convert camera files (camera.json, OpenCV FileStorage YAML).
     #[command(subcommand)]
     Camera(camera::CameraCommand),
@@ -55,8 +59,14 @@ fn run(cli: Cli) -> Result<(), Failure> {
     let ui = progress::Ui::new(cli.quiet);
     match cli.command {
         Command::Synth(command) => synth::run(command, &ui),
+        Command::Calibrate(command) => calibrate::run(command, &ui),
         Command::Camera(command) => camera::run(command),
     }
+}
+
+/// The command line as the user typed it, recorded in every result file.
+pub fn invocation() -> String {
+    std::env::args().collect::<Vec<_>>().join(" ")
 }
 
 /// Logs go to stderr so that stdout stays clean for results; `RUST_LOG` overrides the level.

@@ -1,6 +1,7 @@
 //! End-to-end tests of the `sitecast` program: one binary, one module per area, regression
 //! tests named after the issue they cover.
 
+mod calibrate;
 mod camera;
 mod synth;
 mod util;

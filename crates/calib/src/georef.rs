@@ -92,6 +92,10 @@ pub struct GeorefOptions {
     pub pixel_sigma_px: Option<f64>,
     /// Refine the intrinsics jointly with the pose (default true).
     pub joint: bool,
+    /// Which intrinsics ([`crate::projection::intrinsic_vector`] layout) the joint adjustment
+    /// refines; `None`: those the intrinsic calibration estimated (σ > 0). Needed when the
+    /// board poses came from known, fixed intrinsics (a camera calibrated elsewhere).
+    pub free_intrinsics: Option<[bool; INTRINSIC_DIM]>,
     /// Exclude flagged GPS outliers and solve again.
     pub reject_gps_outliers: bool,
 }
@@ -106,6 +110,7 @@ impl GeorefOptions {
             gps_sigma_m: None,
             pixel_sigma_px: None,
             joint: true,
+            free_intrinsics: None,
             reject_gps_outliers: false,
         }
     }
@@ -650,7 +655,12 @@ pub fn georeference(
     // Parameters the intrinsic calibration held fixed (σ = 0) stay fixed.
     let prior_std = intrinsics.std_dev.to_array();
     let free: Vec<usize> = if options.joint {
-        (0..INTRINSIC_DIM).filter(|&k| prior_std[k] > 0.0).collect()
+        (0..INTRINSIC_DIM)
+            .filter(|&k| match options.free_intrinsics {
+                Some(free) => free[k],
+                None => prior_std[k] > 0.0,
+            })
+            .collect()
     } else {
         Vec::new()
     };

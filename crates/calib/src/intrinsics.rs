@@ -18,8 +18,8 @@
 //! the previous solution until the exclusions no longer change (at most [`MAX_ROUNDS`]).
 
 use nalgebra::{
-    DMatrix, DVector, Isometry3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector2,
-    Vector3,
+    DMatrix, DVector, Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion,
+    Vector2, Vector3,
 };
 use sitecast_camera::CameraModel;
 
@@ -84,6 +84,10 @@ pub struct IntrinsicsOptions {
     /// A corner whose residual norm exceeds this many robust σ is an outlier (default 5:
     /// for Gaussian noise a false rejection has probability e^(−12.5) ≈ 4e-6 per corner).
     pub outlier_threshold_sigma: f64,
+    /// Known intrinsics ([`crate::projection::intrinsic_vector`] layout) to keep fixed: only
+    /// the board poses are estimated (and outliers judged against them), as when a camera
+    /// calibrated elsewhere is georeferenced. The other `fix_*` options are then moot.
+    pub fixed_intrinsics: Option<[f64; INTRINSIC_DIM]>,
 }
 
 impl Default for IntrinsicsOptions {
@@ -95,6 +99,7 @@ impl Default for IntrinsicsOptions {
             fix_principal_point: false,
             reject_outliers: true,
             outlier_threshold_sigma: 5.0,
+            fixed_intrinsics: None,
         }
     }
 }
@@ -359,10 +364,27 @@ pub fn calibrate_intrinsics(
         })
         .collect();
 
-    // Initialisation (Zhang §3.1): homographies, K, poses, radial distortion.
+    // Initialisation (Zhang §3.1): homographies, K, poses, radial distortion. With known
+    // intrinsics the homographies are fitted to the undistorted (ideal pinhole) corners, so the
+    // initial poses are right even where the lens distorts most; otherwise a board near the
+    // image border can start in the wrong basin of the planar pose ambiguity.
+    let known_model = options
+        .fixed_intrinsics
+        .map(|known| model_from_intrinsics(image_size, &known))
+        .transpose()
+        .map_err(|e| {
+            CalibError::Failed(format!("the given intrinsics are not a valid camera: {e}"))
+        })?;
+    let init_points: Vec<Vec<Point2<f64>>> = match &known_model {
+        Some(model) => observed
+            .iter()
+            .map(|corners| ideal_pixels(model, corners))
+            .collect(),
+        None => observed.clone(),
+    };
     let mut homographies = vec![None; views.views.len()];
     for (i, v) in views.views.iter().enumerate() {
-        match zhang::homography(&v.id, &object, &observed[i]) {
+        match zhang::homography(&v.id, &object, &init_points[i]) {
             Ok(hm) => homographies[i] = Some(hm),
             Err(e) => state[i].rejected = Some(format!("homography initialisation failed: {e}")),
         }
@@ -378,19 +400,26 @@ pub fn calibrate_intrinsics(
         .filter(|hm| hm.rms_px <= fit_limit)
         .map(|hm| hm.matrix)
         .collect();
-    let constraints = KConstraints {
-        principal_point: options
-            .fix_principal_point
-            .then_some([0.5 * (w - 1.0), 0.5 * (h - 1.0)]),
-        unit_aspect: options.fix_aspect_ratio,
+    let k = match options.fixed_intrinsics {
+        Some(known) => Matrix3::new(
+            known[0], 0.0, known[2], 0.0, known[1], known[3], 0.0, 0.0, 1.0,
+        ),
+        None => {
+            let constraints = KConstraints {
+                principal_point: options
+                    .fix_principal_point
+                    .then_some([0.5 * (w - 1.0), 0.5 * (h - 1.0)]),
+                unit_aspect: options.fix_aspect_ratio,
+            };
+            zhang::camera_matrix(image_size, &for_k, &constraints).map_err(|e| match e {
+                CalibError::ParallelBoards { detail, .. } => CalibError::ParallelBoards {
+                    views: for_k.len(),
+                    detail,
+                },
+                other => other,
+            })?
+        }
     };
-    let k = zhang::camera_matrix(image_size, &for_k, &constraints).map_err(|e| match e {
-        CalibError::ParallelBoards { detail, .. } => CalibError::ParallelBoards {
-            views: for_k.len(),
-            detail,
-        },
-        other => other,
-    })?;
     for (i, hm) in homographies.iter().enumerate() {
         if let Some(hm) = hm {
             match zhang::extrinsics(&k, &hm.matrix) {
@@ -433,7 +462,13 @@ pub fn calibrate_intrinsics(
         initial[4] = 0.0;
         initial[5] = 0.0;
     }
-    let param = Parametrisation::new(initial, options);
+    let param = match options.fixed_intrinsics {
+        Some(known) => Parametrisation {
+            base: known,
+            map: DMatrix::zeros(INTRINSIC_DIM, 0),
+        },
+        None => Parametrisation::new(initial, options),
+    };
     let settings = Settings::default();
     let mut iterations = 0;
 
@@ -443,7 +478,7 @@ pub fn calibrate_intrinsics(
     // adjustment, when the intrinsics are right.
     if options.reject_outliers {
         let fixed = Parametrisation {
-            base: initial,
+            base: param.base,
             map: DMatrix::zeros(INTRINSIC_DIM, 0),
         };
         let (solution, _) = solve_round(
@@ -648,6 +683,21 @@ pub fn calibrate_intrinsics(
         warnings,
         iterations,
     })
+}
+
+/// The pinhole pixels K·(undistorted ray) of distorted observations; a corner the lens model
+/// cannot invert keeps its observed position (the adjustment then judges it).
+fn ideal_pixels(model: &CameraModel, corners: &[Point2<f64>]) -> Vec<Point2<f64>> {
+    corners
+        .iter()
+        .map(|c| match model.unproject(c) {
+            Ok(ray) => Point2::new(
+                model.fx() * ray.x / ray.z + model.cx(),
+                model.fy() * ray.y / ray.z + model.cy(),
+            ),
+            Err(_) => *c,
+        })
+        .collect()
 }
 
 /// Errors observed − projected of every corner of every view with a pose (`None` where a

@@ -24,5 +24,6 @@ pub mod lm;
 pub mod pnp;
 pub mod projection;
 pub mod registration;
+pub mod report;
 pub mod views;
 pub mod zhang;

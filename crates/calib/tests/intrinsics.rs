@@ -378,3 +378,46 @@ fn few_views_and_partial_coverage_give_warnings() {
         r.warnings
     );
 }
+
+#[test]
+fn known_intrinsics_give_the_board_poses_alone() {
+    // Seed 2 has a board at the left border at 12 m that starts in the wrong basin of the
+    // planar pose ambiguity unless the initial homography sees undistorted corners.
+    let set = synthetic(0.2, 3, 2);
+    let known = intrinsic_vector(&camera());
+    let options = IntrinsicsOptions {
+        fixed_intrinsics: Some(known),
+        ..IntrinsicsOptions::default()
+    };
+    let result = calibrate_intrinsics(&set.views, &options).unwrap();
+    assert_eq!(
+        intrinsic_vector(&result.model),
+        known,
+        "intrinsics stay bit-exact"
+    );
+    assert!(result.std_dev.to_array().iter().all(|&s| s == 0.0));
+    let rejected: Vec<(usize, usize)> = result
+        .rejected_corners
+        .iter()
+        .map(|&(v, c, _)| (v, c))
+        .collect();
+    let injected: Vec<(usize, usize)> =
+        set.truth.outliers.iter().map(|&(v, c, _)| (v, c)).collect();
+    assert_eq!(
+        rejected, injected,
+        "outliers are still judged, and only they"
+    );
+    for (estimate, truth) in result
+        .board_to_camera
+        .iter()
+        .zip(&set.truth.board_to_camera)
+    {
+        let estimate = estimate.expect("every view has a pose");
+        let distance = truth.translation.vector.norm();
+        // Range is a small distant board's weakest coordinate: 0.2 px on a 70 px board at
+        // 24 m moves it by a few centimetres.
+        let error = (estimate.translation.vector - truth.translation.vector).norm();
+        assert!(error < 5e-3 * distance, "{error} m at {distance} m");
+        assert!(estimate.rotation.angle_to(&truth.rotation).to_degrees() < 0.5);
+    }
+}

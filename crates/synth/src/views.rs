@@ -364,6 +364,7 @@ fn draw_boards(model: &CameraModel, spec: &ViewsSpec) -> Result<Vec<PlacedBoard>
         0.5 * (rows - 1) as f64 * spec.target.square_size,
         0.0,
     );
+    let outline = printed_outline(&spec.target);
     let mut rng = stream(spec.seed, POSE_STREAM);
     let (d_min, d_max) = spec.distance_m;
     let mut boards = Vec::with_capacity(spec.views);
@@ -376,7 +377,15 @@ fn draw_boards(model: &CameraModel, spec: &ViewsSpec) -> Result<Vec<PlacedBoard>
             .find_map(|_| {
                 let tilt = draw_tilt(&mut rng, strong);
                 let distance = rng.random_range(d_min..=d_max);
-                place_board(model, &object, &board_centre, fraction, distance, &tilt)
+                place_board(
+                    model,
+                    &object,
+                    &outline,
+                    &board_centre,
+                    fraction,
+                    distance,
+                    &tilt,
+                )
             })
             .ok_or_else(|| {
                 invalid(
@@ -567,21 +576,44 @@ fn facing(los: &Vector3<f64>) -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, *los]))
 }
 
+/// The edge of the printed board (its outer squares and the white margin, two squares beyond
+/// the inner corners on every side, as `board_image` draws it), eight points per side so that
+/// its curved image under distortion is bounded too. A photo whose board is cut by the image
+/// border is one no detector can use, so the whole printed board must stay inside the image.
+fn printed_outline(target: &Target) -> Vec<Point3<f64>> {
+    let [cols, rows] = target.inner_corners;
+    let s = target.square_size;
+    let (x0, x1) = (-2.0 * s, (cols as f64 + 1.0) * s);
+    let (y0, y1) = (-2.0 * s, (rows as f64 + 1.0) * s);
+    (0..8)
+        .flat_map(|i| {
+            let t = i as f64 / 8.0;
+            [
+                Point3::new(x0 + t * (x1 - x0), y0, 0.0),
+                Point3::new(x1, y0 + t * (y1 - y0), 0.0),
+                Point3::new(x1 - t * (x1 - x0), y1, 0.0),
+                Point3::new(x0, y1 - t * (y1 - y0), 0.0),
+            ]
+        })
+        .collect()
+}
+
 /// Places the board, oriented by `tilt` relative to the line of sight to its centre, with its
-/// centre `distance` metres from the camera, so that the bounding box of its projected corners
-/// sits at `fraction` of the room the image leaves around it. Returns its pose `T_cam_board`
+/// centre `distance` metres from the camera, so that the bounding box of its projected printed
+/// outline sits at `fraction` of the room the image leaves around it. Returns its pose `T_cam_board`
 /// and its noise-free corners, or `None` if the board does not fit inside the margins, a
 /// corner is behind the camera or outside the lens model, or a corner is seen too obliquely.
 fn place_board(
     model: &CameraModel,
     object: &[Point3<f64>],
+    outline: &[Point3<f64>],
     centre: &Point3<f64>,
     fraction: [f64; 2],
     distance: f64,
     tilt: &Rotation3<f64>,
 ) -> Option<PlacedBoard> {
     let size = [model.width() as f64, model.height() as f64];
-    let pose_towards = |aim: &Point2<f64>| -> Option<PlacedBoard> {
+    let pose_towards = |aim: &Point2<f64>| -> Option<(PlacedBoard, Vec<Point2<f64>>)> {
         let los = model.unproject(aim).ok()?.into_inner();
         let rotation = facing(&los) * tilt;
         let translation = los * distance - rotation * centre.coords;
@@ -593,14 +625,18 @@ fn place_board(
             .iter()
             .map(|p| model.project(&(pose * p).coords))
             .collect::<Option<Vec<_>>>()?;
-        Some((pose, pixels))
+        let extent = outline
+            .iter()
+            .map(|p| model.project(&(pose * p).coords))
+            .collect::<Option<Vec<_>>>()?;
+        Some(((pose, pixels), extent))
     };
     // Aim the board centre at the fraction of the image, then move the aim until the box is
     // where the fraction wants it.
     let mut aim = Point2::new(fraction[0] * size[0] - 0.5, fraction[1] * size[1] - 0.5);
-    let mut placed = pose_towards(&aim)?;
+    let (mut placed, mut extent) = pose_towards(&aim)?;
     for _ in 0..PLACEMENT_STEPS {
-        let (lo, hi) = bounding_box(&placed.1);
+        let (lo, hi) = bounding_box(&extent);
         let mut step = [0.0; 2];
         for k in 0..2 {
             let first = -0.5 + MARGIN_PX + PLACEMENT_SLACK_PX;
@@ -614,9 +650,9 @@ fn place_board(
             break;
         }
         aim += nalgebra::Vector2::from(step);
-        placed = pose_towards(&aim)?;
+        (placed, extent) = pose_towards(&aim)?;
     }
-    let (lo, hi) = bounding_box(&placed.1);
+    let (lo, hi) = bounding_box(&extent);
     let inside = (0..2).all(|k| lo[k] >= -0.5 + MARGIN_PX && hi[k] <= size[k] - 0.5 - MARGIN_PX);
     (inside && seen_from_the_front(&placed.0, object)).then_some(placed)
 }
