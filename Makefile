@@ -10,7 +10,7 @@ DEB_PACKAGES := libgdal-dev gdal-bin pkg-config gcc g++ libc6-dev make
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEMO_DIR ?= out/demo
 
-.PHONY: demo test deps lint fixtures bench
+.PHONY: demo test deps lint fixtures peers bench-calib
 
 deps:
 	@missing=""; \
@@ -43,3 +43,15 @@ lint: deps
 # Regenerate the committed fixtures (deterministic: the same seed writes the same files).
 fixtures: deps
 	$(CARGO) run --release --locked -- synth site --out fixtures/site-small --seed 1 --size small
+
+# The peers sitecast is measured against (OpenCV, Open3D/Embree, pydelatin), in .peers/.
+PEERS := .peers/bin/python
+$(PEERS):
+	python3 -m venv .peers
+	.peers/bin/pip install -q numpy scipy opencv-python-headless pydelatin tifffile pyproj
+peers: $(PEERS)
+
+# Calibration benchmarks (criterion), with OpenCV's calibrateCamera timed on the same corners
+# in the same run.
+bench-calib: deps $(PEERS)
+	SITECAST_PEER_PYTHON=$(CURDIR)/$(PEERS) $(CARGO) bench --locked -p sitecast-calib --bench calibration

@@ -324,6 +324,17 @@ fn issue3_bad_calibration_inputs_exit_2_and_write_nothing() {
     assert_bad_input(&r);
     assert!(stderr(&r).contains("nan.json"), "{}", stderr(&r));
 
+    let degenerate = dir.path().join("degenerate.json");
+    let mut v = value.clone();
+    let first = v["views"][0]["corners"].clone();
+    for view in v["views"].as_array_mut().unwrap() {
+        view["corners"] = first.clone();
+    }
+    std::fs::write(&degenerate, v.to_string()).unwrap();
+    let r = sitecast!("calibrate", "intrinsics", &degenerate, "--out", &camera);
+    assert_bad_input(&r);
+    assert!(stderr(&r).contains("parallel"), "{}", stderr(&r));
+
     let two = dir.path().join("two.json");
     value["views"].as_array_mut().unwrap().truncate(2);
     std::fs::write(&two, value.to_string()).unwrap();
