@@ -14,7 +14,7 @@ use sitecast_calib::pnp::{read_gcp_csv, resect, PnpOptions};
 use sitecast_calib::projection::{intrinsic_vector, INTRINSIC_DIM, INTRINSIC_NAMES};
 use sitecast_calib::report::{record, write_report, IntrinsicsSource, Provenance};
 use sitecast_calib::views::{Target, ViewsFile, MIN_VIEWS};
-use sitecast_camera::CameraFile;
+use sitecast_camera::{CameraFile, Pose};
 
 use crate::failure::Failure;
 use crate::progress::Ui;
@@ -394,21 +394,13 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
                 .expect("resection yields a pose");
             let c = pose.pose.centre();
             let [yaw, pitch, roll] = pose.pose.yaw_pitch_roll_deg();
-            let [sx, sy, sz] = result.position_std_m;
-            let [syaw, spitch, sroll] = result.ypr_std_deg;
             println!(
-                "resection from {} GCPs ({} inliers): RMS {:.3} px",
+                "resection from {} GCPs ({} inliers): RMS {:.3} px ({crs})",
                 points.len(),
                 result.inliers.iter().filter(|&&i| i).count(),
                 result.rms_px
             );
-            println!(
-                "position     x {:.3} ± {sx:.3}  y {:.3} ± {sy:.3}  z {:.3} ± {sz:.3} m ({crs})",
-                c.x, c.y, c.z
-            );
-            println!(
-                "orientation  yaw {yaw:.4} ± {syaw:.4}°  pitch {pitch:.4} ± {spitch:.4}°  roll {roll:.4} ± {sroll:.4}°"
-            );
+            print_pose(&pose.pose, result.position_std_m, result.ypr_std_deg);
             for ((gcp, inlier), residual) in
                 points.iter().zip(&result.inliers).zip(&result.residuals_px)
             {
@@ -631,12 +623,23 @@ fn print_intrinsics(r: &IntrinsicsResult) {
     }
 }
 
+/// The camera centre and orientation with their standard deviations.
+fn print_pose(pose: &Pose, position_std_m: [f64; 3], ypr_std_deg: [f64; 3]) {
+    let c = pose.centre();
+    let [yaw, pitch, roll] = pose.yaw_pitch_roll_deg();
+    let [sx, sy, sz] = position_std_m;
+    let [syaw, spitch, sroll] = ypr_std_deg;
+    println!(
+        "  position     x {:.3} ± {sx:.3}  y {:.3} ± {sy:.3}  z {:.3} ± {sz:.3} m",
+        c.x, c.y, c.z
+    );
+    println!(
+        "  orientation  yaw {yaw:.4} ± {syaw:.4}°  pitch {pitch:.4} ± {spitch:.4}°  roll {roll:.4} ± {sroll:.4}°"
+    );
+}
+
 fn print_georef(g: &GeorefResult) {
     let Some(pose) = &g.camera.pose else { return };
-    let c = pose.pose.centre();
-    let [yaw, pitch, roll] = pose.pose.yaw_pitch_roll_deg();
-    let [sx, sy, sz] = g.position_std_m;
-    let [syaw, spitch, sroll] = g.ypr_std_deg;
     println!(
         "georeferenced pose ({}, {}): RMS {:.4} px, variance factor {:.2}",
         pose.crs,
@@ -646,13 +649,7 @@ fn print_georef(g: &GeorefResult) {
         g.rms_px,
         g.variance_factor
     );
-    println!(
-        "  position     x {:.3} ± {sx:.3}  y {:.3} ± {sy:.3}  z {:.3} ± {sz:.3} m",
-        c.x, c.y, c.z
-    );
-    println!(
-        "  orientation  yaw {yaw:.4} ± {syaw:.4}°  pitch {pitch:.4} ± {spitch:.4}°  roll {roll:.4} ± {sroll:.4}°"
-    );
+    print_pose(&pose.pose, g.position_std_m, g.ypr_std_deg);
     let max = g
         .antenna_residuals_m
         .iter()

@@ -12,44 +12,9 @@ use std::process::Command;
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nalgebra::Point3;
 use sitecast_calib::georef::{georeference, GeorefOptions};
 use sitecast_calib::intrinsics::{calibrate_intrinsics, IntrinsicsOptions};
-use sitecast_camera::{CameraFile, CameraModel, Distortion, GeoPose, Pose};
-use sitecast_synth::{generate_views, ViewsSpec};
-
-fn field_camera() -> CameraFile {
-    let model = CameraModel::new(
-        [1920, 1080],
-        1660.0,
-        1662.5,
-        968.4,
-        536.9,
-        0.0,
-        Distortion {
-            k1: -0.12,
-            k2: 0.05,
-            p1: 3e-4,
-            p2: -2e-4,
-            k3: 0.0,
-        },
-    )
-    .expect("valid camera");
-    CameraFile {
-        model,
-        pose: Some(GeoPose {
-            crs: "EPSG:2154".into(),
-            vertical_reference: None,
-            pose: Pose::from_yaw_pitch_roll_deg(
-                30.0,
-                -5.0,
-                0.0,
-                Point3::new(628000.0, 6848000.0, 180.0),
-            ),
-        }),
-        extra: Default::default(),
-    }
-}
+use sitecast_synth::{field_camera, generate_views, ViewsSpec};
 
 /// Median wall time of `runs` calls, seconds.
 fn median_seconds(runs: usize, mut f: impl FnMut()) -> f64 {

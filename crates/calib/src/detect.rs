@@ -283,41 +283,54 @@ impl Plane {
         Some(top + fy * (bottom - top))
     }
 
-    /// Separable Gaussian blur with edge clamping (kernel ±3σ).
+    /// The plane blurred by [`gaussian_blur`].
     fn blurred(&self, sigma: f64) -> Plane {
-        let radius = (3.0 * sigma).ceil() as usize;
-        let mut kernel: Vec<f32> = (0..=2 * radius)
-            .map(|k| {
-                let d = k as f64 - radius as f64;
-                (-(d * d) / (2.0 * sigma * sigma)).exp() as f32
-            })
-            .collect();
-        let total: f32 = kernel.iter().sum();
-        kernel.iter_mut().for_each(|k| *k /= total);
-        let (w, h) = (self.w, self.h);
-        let mut horizontal = vec![0.0f32; w * h];
-        horizontal
-            .par_chunks_mut(w)
-            .zip(self.data.par_chunks(w))
-            .for_each(|(out, row)| {
-                for (x, o) in out.iter_mut().enumerate() {
-                    *o = kernel
-                        .iter()
-                        .enumerate()
-                        .map(|(k, c)| c * row[(x + k).saturating_sub(radius).min(w - 1)])
-                        .sum();
-                }
-            });
-        let mut data = vec![0.0f32; w * h];
-        data.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
+        Plane {
+            w: self.w,
+            h: self.h,
+            data: gaussian_blur(&self.data, self.w, self.h, sigma),
+        }
+    }
+}
+
+/// Separable Gaussian blur of a row-major `width × height` plane, standard deviation `sigma`
+/// pixels, edges clamped, kernel ±3.5σ (the truncated tails hold under 0.05 % of the weight).
+/// Shared by the detector's scale space and the synthetic board renderer's optics.
+pub fn gaussian_blur(data: &[f32], width: usize, height: usize, sigma: f64) -> Vec<f32> {
+    let radius = (3.5 * sigma).ceil() as usize;
+    let mut kernel: Vec<f32> = (0..=2 * radius)
+        .map(|k| {
+            let d = k as f64 - radius as f64;
+            (-(d * d) / (2.0 * sigma * sigma)).exp() as f32
+        })
+        .collect();
+    let total: f32 = kernel.iter().sum();
+    kernel.iter_mut().for_each(|k| *k /= total);
+    let mut horizontal = vec![0.0f32; width * height];
+    horizontal
+        .par_chunks_mut(width)
+        .zip(data.par_chunks(width))
+        .for_each(|(out, row)| {
+            for (x, o) in out.iter_mut().enumerate() {
+                *o = kernel
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| c * row[(x + k).saturating_sub(radius).min(width - 1)])
+                    .sum();
+            }
+        });
+    let mut blurred = vec![0.0f32; width * height];
+    blurred
+        .par_chunks_mut(width)
+        .enumerate()
+        .for_each(|(y, out)| {
             for (k, c) in kernel.iter().enumerate() {
-                let src = (y + k).saturating_sub(radius).min(h - 1);
-                let src = &horizontal[src * w..(src + 1) * w];
+                let src = (y + k).saturating_sub(radius).min(height - 1);
+                let src = &horizontal[src * width..(src + 1) * width];
                 out.iter_mut().zip(src).for_each(|(o, s)| *o += c * s);
             }
         });
-        Plane { w, h, data }
-    }
+    blurred
 }
 
 /// Local maxima of the scale-normalised saddle measure σ⁴ (I_xy² − I_xx I_yy), strongest

@@ -4,40 +4,18 @@
 //! Figures are printed (`cargo test -p sitecast-calib --test georef -- --nocapture`) so that
 //! they can be quoted.
 
-use std::path::PathBuf;
-
 use sitecast_calib::georef::{georeference, GeorefOptions, GeorefResult, HeightReference};
 use sitecast_calib::intrinsics::{calibrate_intrinsics, IntrinsicsOptions};
 use sitecast_calib::registration::{registration_error, RegistrationStats};
 use sitecast_calib::views::{GpsPosition, ViewsFile};
-use sitecast_camera::{CameraFile, CameraModel, Distortion};
-use sitecast_synth::{generate_views, GpsFrame, SyntheticViews, ViewsSpec};
+use sitecast_camera::CameraFile;
+use sitecast_synth::{field_camera, generate_views, GpsFrame, SyntheticViews, ViewsSpec};
 
 const DISTANCES_M: [f64; 3] = [50.0, 500.0, 5000.0];
 
-/// The fixture site's camera pose with a 1920×1080 sensor (the fixture's intrinsics scaled
-/// by 1.5, principal point a few pixels off centre).
+/// The reference camera of the protocol at the fixture site's pose.
 fn true_camera() -> CameraFile {
-    let path =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/site-small/camera.json");
-    let mut camera = CameraFile::read(&path).unwrap();
-    camera.model = CameraModel::new(
-        [1920, 1080],
-        1662.8,
-        1663.6,
-        964.3,
-        536.1,
-        0.0,
-        Distortion {
-            k1: -0.12,
-            k2: 0.05,
-            p1: 3e-4,
-            p2: -2e-4,
-            k3: 0.0,
-        },
-    )
-    .unwrap();
-    camera
+    field_camera()
 }
 
 fn synth(spec: ViewsSpec) -> SyntheticViews {

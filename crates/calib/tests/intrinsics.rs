@@ -4,49 +4,17 @@
 
 use std::time::Instant;
 
-use nalgebra::{Point3, Rotation3, Vector3};
+use nalgebra::{Rotation3, Vector3};
 use sitecast_calib::error::CalibError;
 use sitecast_calib::intrinsics::{calibrate_intrinsics, IntrinsicsOptions, IntrinsicsResult};
 use sitecast_calib::projection::{intrinsic_vector, INTRINSIC_NAMES};
 use sitecast_calib::views::{Target, View, ViewsFile};
-use sitecast_camera::{CameraFile, CameraModel, Distortion, GeoPose, Pose};
-use sitecast_synth::{generate_views, SyntheticViews, ViewsSpec};
+use sitecast_camera::CameraModel;
+use sitecast_synth::{field_camera, generate_views, SyntheticViews, ViewsSpec};
 
 /// The reference camera: 1920×1080, fx ≈ 1660, moderate barrel distortion.
 fn camera() -> CameraModel {
-    CameraModel::new(
-        [1920, 1080],
-        1660.0,
-        1662.5,
-        968.4,
-        536.9,
-        0.0,
-        Distortion {
-            k1: -0.12,
-            k2: 0.05,
-            p1: 3e-4,
-            p2: -2e-4,
-            k3: 0.0,
-        },
-    )
-    .unwrap()
-}
-
-fn camera_file() -> CameraFile {
-    CameraFile {
-        model: camera(),
-        pose: Some(GeoPose {
-            crs: "EPSG:2154".into(),
-            vertical_reference: None,
-            pose: Pose::from_yaw_pitch_roll_deg(
-                30.0,
-                -5.0,
-                0.0,
-                Point3::new(628000.0, 6848000.0, 180.0),
-            ),
-        }),
-        extra: Default::default(),
-    }
+    field_camera().model
 }
 
 fn synthetic(noise_px: f64, outliers: usize, seed: u64) -> SyntheticViews {
@@ -56,7 +24,7 @@ fn synthetic(noise_px: f64, outliers: usize, seed: u64) -> SyntheticViews {
         seed,
         ..ViewsSpec::default()
     };
-    generate_views(&camera_file(), &spec).unwrap()
+    generate_views(&field_camera(), &spec).unwrap()
 }
 
 fn summary(r: &IntrinsicsResult) -> String {

@@ -44,6 +44,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
+use sitecast_calib::detect::gaussian_blur;
 use sitecast_calib::views::Target;
 use sitecast_camera::CameraModel;
 
@@ -236,7 +237,7 @@ pub fn render_board(
 
     let sigma = options.blur_sigma_px.max(0.0);
     if sigma > 0.0 {
-        gaussian_blur(&mut radiance, width, height, sigma);
+        radiance = gaussian_blur(&radiance, width, height, sigma);
     }
 
     let noise_sigma = options.noise_sigma_dn.max(0.0);
@@ -506,47 +507,6 @@ impl Light {
         };
         ramp * vignette
     }
-}
-
-/// In-place separable Gaussian blur with edge clamping; the kernel spans ±3.5σ.
-fn gaussian_blur(data: &mut [f32], width: usize, height: usize, sigma: f64) {
-    let radius = (3.5 * sigma).ceil() as usize;
-    let mut kernel: Vec<f32> = (0..=2 * radius)
-        .map(|k| {
-            let d = k as f64 - radius as f64;
-            (-(d * d) / (2.0 * sigma * sigma)).exp() as f32
-        })
-        .collect();
-    let total: f32 = kernel.iter().sum();
-    kernel.iter_mut().for_each(|k| *k /= total);
-
-    let mut horizontal = vec![0.0f32; data.len()];
-    horizontal
-        .par_chunks_mut(width)
-        .zip(data.par_chunks(width))
-        .for_each(|(out, row)| {
-            for (u, o) in out.iter_mut().enumerate() {
-                *o = kernel
-                    .iter()
-                    .enumerate()
-                    .map(|(k, w)| {
-                        let x = (u + k).saturating_sub(radius).min(width - 1);
-                        w * row[x]
-                    })
-                    .sum();
-            }
-        });
-    data.par_chunks_mut(width).enumerate().for_each(|(v, out)| {
-        for (k, w) in kernel.iter().enumerate() {
-            let y = (v + k).saturating_sub(radius).min(height - 1);
-            let src = &horizontal[y * width..(y + 1) * width];
-            if k == 0 {
-                out.iter_mut().zip(src).for_each(|(o, s)| *o = w * s);
-            } else {
-                out.iter_mut().zip(src).for_each(|(o, s)| *o += w * s);
-            }
-        }
-    });
 }
 
 #[cfg(test)]

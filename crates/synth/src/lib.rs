@@ -39,5 +39,6 @@ pub use site::{
 };
 pub use terrain::{Hole, TerrainModel, BASE_ALTITUDE_M, FLAT_RADIUS_M};
 pub use views::{
-    generate_views, write_views, GpsFrame, SyntheticViews, ViewsFiles, ViewsSpec, ViewsTruth,
+    field_camera, generate_views, write_views, GpsFrame, SyntheticViews, ViewsFiles, ViewsSpec,
+    ViewsTruth,
 };

@@ -47,7 +47,7 @@ use rand_distr::StandardNormal;
 use serde::ser::Error as _;
 use serde::{Serialize, Serializer};
 use sitecast_calib::views::{GpsPosition, Target, View, ViewsError, ViewsFile};
-use sitecast_camera::{CameraFile, CameraModel};
+use sitecast_camera::{CameraFile, CameraModel, Distortion, GeoPose, Pose};
 use sitecast_geo::{Crs, Transformer};
 use sitecast_output::ViaPathError;
 
@@ -183,6 +183,43 @@ pub struct ViewsFiles {
     pub truth: PathBuf,
     /// The rendered photos, in view order (empty without images).
     pub images: Vec<PathBuf>,
+}
+
+/// The reference camera of the calibration protocol, for tests and benchmarks: a 1920×1080
+/// road-weather camera (≈ 60° horizontal field of view, mild barrel distortion, principal point
+/// a few pixels off centre) at the synthetic site's camera pose (Lambert-93, on its mast).
+pub fn field_camera() -> CameraFile {
+    let model = CameraModel::new(
+        [1920, 1080],
+        1660.0,
+        1662.5,
+        968.4,
+        536.9,
+        0.0,
+        Distortion {
+            k1: -0.12,
+            k2: 0.05,
+            p1: 3e-4,
+            p2: -2e-4,
+            k3: 0.0,
+        },
+    )
+    .expect("the reference camera is valid");
+    let [yaw, pitch, roll] = crate::CAMERA_YAW_PITCH_ROLL_DEG;
+    let centre = Point3::new(
+        crate::SITE_CENTRE[0],
+        crate::SITE_CENTRE[1],
+        crate::BASE_ALTITUDE_M + crate::MAST_HEIGHT_M,
+    );
+    CameraFile {
+        model,
+        pose: Some(GeoPose {
+            crs: crate::SITE_CRS.to_string(),
+            vertical_reference: Some(crate::VERTICAL_REFERENCE.to_string()),
+            pose: Pose::from_yaw_pitch_roll_deg(yaw, pitch, roll, centre),
+        }),
+        extra: Default::default(),
+    }
 }
 
 /// Simulates the field protocol for `camera`, which must have a pose; pure computation, no
