@@ -6,6 +6,7 @@
 mod calibrate;
 mod camera;
 mod failure;
+mod mesh;
 mod progress;
 mod synth;
 
@@ -41,6 +42,7 @@ enum Command {
     /// Inspect and convert camera files (camera.json, OpenCV FileStorage YAML).
     #[command(subcommand)]
     Camera(camera::CameraCommand),
+    Mesh(mesh::MeshArgs),
 }
 
 fn main() -> ExitCode {
@@ -61,6 +63,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Synth(command) => synth::run(command, &ui),
         Command::Calibrate(command) => calibrate::run(command, &ui),
         Command::Camera(command) => camera::run(command),
+        Command::Mesh(args) => mesh::run(args, &ui),
     }
 }
 

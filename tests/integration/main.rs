@@ -3,5 +3,6 @@
 
 mod calibrate;
 mod camera;
+mod mesh;
 mod synth;
 mod util;

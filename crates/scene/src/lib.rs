@@ -12,4 +12,8 @@
 //! terrain.sanity_check().unwrap();
 //! ```
 
+pub mod buildings;
+pub mod error;
+pub mod io;
 pub mod mesh;
+pub mod terrain;

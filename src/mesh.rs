@@ -1,0 +1,560 @@
+//! `sitecast mesh`: the 3D model of a camera's surroundings, from a DTM, building footprints
+//! and added meshes, written as `scene.glb`, `scene.obj`, `objects.csv` and `scene.json`.
+//!
+//! Everything is read and built first; the output folder is created and written only when the
+//! scene is complete, so bad input (exit 2) leaves nothing behind. Positions are shifted to
+//! the scene origin (the camera centre, else the centre at the DTM's height) in f64 before
+//! they become f32.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, ValueEnum};
+use nalgebra::Point3;
+use serde_json::{json, Map, Value};
+use sitecast_camera::CameraFile;
+use sitecast_geo::{read_footprints, Bounds2, Crs, Dtm, DtmReadOptions, LocalFrame, Transformer};
+use sitecast_scene::buildings::{extrude_buildings, BaseHeight, BuildingOptions, HeightSource};
+use sitecast_scene::io::{
+    read_added_mesh, write_glb, write_obj, write_objects_csv, write_scene_json, FeatureNote,
+    SceneSummary, OBJECTS_CSV, SCENE_GLB, SCENE_JSON, SCENE_OBJ,
+};
+use sitecast_scene::mesh::{Mesh, ObjectInfo, ObjectKind, Scene, FIRST_OBJECT_ID, TERRAIN_ID};
+use sitecast_scene::terrain::{terrain_mesh, TerrainOptions, TerrainReport, ViewDependence};
+
+use crate::failure::Failure;
+use crate::progress::Ui;
+
+/// Pixel error bound of the view-dependent simplification when a camera is given without
+/// --max-pixel-error: half a pixel, below what a depth map at the camera's resolution shows.
+const DEFAULT_MAX_PIXEL_ERROR: f64 = 0.5;
+
+/// At most this many skipped or repaired features are printed; scene.json lists them all.
+const MAX_LISTED: usize = 10;
+
+/// Build the 3D model around a camera: terrain TIN, LOD1 buildings, added meshes.
+///
+/// The terrain is meshed within --radius of the centre: every DTM sample within
+/// --full-resolution-radius, an error-bounded TIN beyond (vertical error at most
+/// --max-error metres, or, with a camera, growing with distance so it stays under
+/// --max-pixel-error pixels in the image). Footprints are extruded to flat-roofed blocks
+/// from the ground under them. Object ids: 1 terrain, 2.. buildings, then added meshes.
+/// Writes scene.glb (glTF, y up), scene.obj (z up), objects.csv and scene.json into --out.
+#[derive(Args)]
+pub struct MeshArgs {
+    /// The DTM raster (GeoTIFF, VRT…); only the window around the centre is read.
+    #[arg(long)]
+    dtm: PathBuf,
+    /// Building footprints (GeoPackage, Shapefile… any OGR polygon source).
+    #[arg(long)]
+    buildings: Option<PathBuf>,
+    /// Layer of --buildings (needed when the source has several).
+    #[arg(long, requires = "buildings")]
+    layer: Option<String>,
+    /// Projected CRS of the scene, e.g. EPSG:2154 (default: the camera pose's CRS).
+    #[arg(long)]
+    crs: Option<String>,
+    /// Centre of the model X,Y in --crs, metres (default: the camera centre).
+    #[arg(long, value_parser = parse_coords::<2>, allow_hyphen_values = true)]
+    center: Option<[f64; 2]>,
+    /// camera.json with a pose: gives the CRS, centre and origin, and drives the
+    /// view-dependent simplification.
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    /// Radius of the model around the centre, metres.
+    #[arg(long)]
+    radius: f64,
+    /// Largest vertical error of the terrain TIN, metres.
+    #[arg(long, default_value_t = 0.5)]
+    max_error: f64,
+    /// Largest terrain error seen from the camera, pixels (default 0.5 with --camera).
+    #[arg(long, requires = "camera")]
+    max_pixel_error: Option<f64>,
+    /// Every DTM sample within this distance of the centre is kept, metres.
+    #[arg(long, default_value_t = 200.0)]
+    full_resolution_radius: f64,
+    /// Attribute with the building height above the ground, metres.
+    #[arg(long, default_value = "HAUTEUR")]
+    height_field: String,
+    /// Attribute with the number of storeys.
+    #[arg(long, default_value = "NB_ETAGES")]
+    levels_field: String,
+    /// Height sources tried in order, comma-separated or repeated (default:
+    /// vertex-z,attribute,levels,default).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    height_source: Vec<HeightSourceArg>,
+    /// Height of one storey for the `levels` source, metres.
+    #[arg(long, default_value_t = 3.0)]
+    level_height: f64,
+    /// Height of buildings for the `default` source, metres.
+    #[arg(long, default_value_t = 6.0)]
+    default_height: f64,
+    /// Building base from the DTM under the footprint: `min`, or a percentile such as `p50`.
+    #[arg(long, default_value = "min", value_parser = parse_base)]
+    base: BaseHeight,
+    /// A mesh to add (.obj z up, or .gltf/.glb y up; metres); repeat with one --at each.
+    #[arg(long)]
+    add_mesh: Vec<PathBuf>,
+    /// Where the origin of the matching --add-mesh goes: X,Y,Z in --crs, metres.
+    #[arg(long, value_parser = parse_coords::<3>, allow_hyphen_values = true)]
+    at: Vec<[f64; 3]>,
+    /// Output folder (created if needed).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Where a building's height comes from.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum HeightSourceArg {
+    /// The footprint vertices' Z (BD TOPO: gutter altitude).
+    VertexZ,
+    /// --height-field, metres above the ground.
+    Attribute,
+    /// --levels-field × --level-height.
+    Levels,
+    /// --default-height.
+    Default,
+}
+
+/// The camera position and focal length, when a posed camera is given.
+struct Viewpoint {
+    /// Camera centre in the site CRS, metres.
+    centre: [f64; 3],
+    /// fx, pixels.
+    focal_px: f64,
+}
+
+pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
+    check_numbers(&args)?;
+    let sources = height_sources(&args);
+    let (crs, viewpoint) = site_crs_and_camera(&args)?;
+    let crs_text = crs
+        .authority_code()
+        .unwrap_or_else(|| crs.definition().to_string());
+    if crs_text.contains(char::is_whitespace) {
+        return Err(Failure::usage(format!(
+            "--crs '{}': give an authority code such as EPSG:2154 (the scene files record the CRS in one word)",
+            crs.definition()
+        )));
+    }
+    let centre = match (args.center, &viewpoint) {
+        (Some(c), _) => c,
+        (None, Some(v)) => [v.centre[0], v.centre[1]],
+        (None, None) => return Err(Failure::usage("give --center X,Y or --camera camera.json")),
+    };
+
+    let bar = ui.step("reading the DTM window");
+    let dtm = Dtm::read_window(
+        &args.dtm,
+        centre,
+        &crs,
+        args.radius,
+        &DtmReadOptions::default(),
+    )
+    .map_err(Failure::bad_input)?;
+    check_same_horizontal_crs(&dtm, &crs, centre, &args.dtm)?;
+    let origin = match &viewpoint {
+        Some(v) => v.centre,
+        None => {
+            let z = dtm.sample_bilinear(centre[0], centre[1]).or_else(|| {
+                // Nodata at the centre: the middle of the window's heights is as good an
+                // origin, since any origin works and this one keeps offsets small.
+                dtm.height_range()
+                    .map(|(lo, hi)| 0.5 * (f64::from(lo) + f64::from(hi)))
+            });
+            let z = z.ok_or_else(|| {
+                Failure::usage(format!(
+                    "DTM '{}' has no valid height within {} m of the centre",
+                    args.dtm.display(),
+                    args.radius
+                ))
+            })?;
+            [centre[0], centre[1], z]
+        }
+    };
+    let frame = LocalFrame::at(Point3::from(origin));
+    let centre_local = frame.to_local(&Point3::new(centre[0], centre[1], origin[2]));
+    let max_pixel_error = viewpoint
+        .as_ref()
+        .map(|_| args.max_pixel_error.unwrap_or(DEFAULT_MAX_PIXEL_ERROR));
+
+    bar.set_message("meshing the terrain");
+    let terrain_options = TerrainOptions {
+        max_error_m: args.max_error,
+        full_resolution_radius_m: args.full_resolution_radius,
+        centre_local: [centre_local.x, centre_local.y],
+        radius_m: args.radius,
+        view: viewpoint
+            .as_ref()
+            .zip(max_pixel_error)
+            .map(|(v, px)| ViewDependence {
+                camera_local: frame.to_local(&Point3::from(v.centre)).into(),
+                focal_px: v.focal_px,
+                max_pixel_error: px,
+            }),
+    };
+    let (mut mesh, terrain) = terrain_mesh(&dtm, &frame, &terrain_options)
+        .map_err(|e| Failure::usage(format!("DTM '{}': {e}", args.dtm.display())))?;
+    let mut objects = vec![terrain_object(&mesh, &frame, &args.dtm)];
+
+    let mut repaired: Vec<FeatureNote> = Vec::new();
+    let mut skipped: Vec<FeatureNote> = Vec::new();
+    let mut details = Map::new();
+    details.insert("terrain".into(), terrain_json(&terrain));
+    if let Some(path) = &args.buildings {
+        bar.set_message("extruding the buildings");
+        let window =
+            Bounds2::around(centre[0], centre[1], args.radius).map_err(Failure::bad_input)?;
+        let footprints = read_footprints(path, args.layer.as_deref(), Some(&window), &crs)
+            .map_err(Failure::bad_input)?;
+        let options = BuildingOptions {
+            sources,
+            base: args.base,
+            first_id: FIRST_OBJECT_ID,
+            ..BuildingOptions::default()
+        };
+        let source_name = path.display().to_string();
+        let (buildings, infos, report) =
+            extrude_buildings(&footprints, &source_name, &dtm, &frame, &options)
+                .map_err(Failure::bad_input)?;
+        mesh.append(&buildings);
+        objects.extend(infos);
+        skipped.extend(footprints.skipped.iter().map(|s| FeatureNote {
+            feature_id: s.fid.map_or_else(|| "?".into(), |f| format!("fid {f}")),
+            reason: s.reason.clone(),
+        }));
+        let note = |(feature_id, reason): &(String, String)| FeatureNote {
+            feature_id: feature_id.clone(),
+            reason: reason.clone(),
+        };
+        skipped.extend(report.skipped.iter().map(note));
+        repaired.extend(report.repaired.iter().map(note));
+        let counts: Map<String, Value> = report
+            .height_source_counts
+            .iter()
+            .map(|(label, n)| (label.clone(), json!(n)))
+            .collect();
+        details.insert(
+            "buildings".into(),
+            json!({
+                "source": source_name,
+                "layer": footprints.layer,
+                "read": footprints.features.len(),
+                "built": report.built,
+                "height_source_counts": counts,
+            }),
+        );
+    }
+
+    bar.set_message("adding meshes");
+    // Added meshes take the ids after the buildings'.
+    let first_added = objects
+        .iter()
+        .map(|o| o.id + 1)
+        .max()
+        .unwrap_or(FIRST_OBJECT_ID)
+        .max(FIRST_OBJECT_ID);
+    for ((path, at), id) in args.add_mesh.iter().zip(&args.at).zip(first_added..) {
+        let (added, info) = read_added_mesh(path, *at, &frame, id).map_err(Failure::bad_input)?;
+        mesh.append(&added);
+        objects.push(info);
+    }
+    bar.finish_and_clear();
+
+    let scene = Scene {
+        crs: crs_text,
+        origin,
+        mesh,
+        objects,
+    };
+    let mut summary = SceneSummary::of_scene(&scene);
+    summary.simplification.max_error_m = Some(args.max_error);
+    summary.simplification.max_pixel_error = max_pixel_error;
+    summary.simplification.measured_max_error_m = Some(terrain.max_error_m);
+    summary.repaired = repaired;
+    summary.skipped = skipped;
+    summary.command = crate::invocation();
+    summary.inputs = inputs(&args);
+    summary.files = [SCENE_GLB, SCENE_OBJ, OBJECTS_CSV, SCENE_JSON]
+        .map(String::from)
+        .to_vec();
+    summary.details = details;
+
+    std::fs::create_dir_all(&args.out).map_err(|e| {
+        Failure::failed(std::io::Error::new(
+            e.kind(),
+            format!("cannot create '{}': {e}", args.out.display()),
+        ))
+    })?;
+    let bar = ui.step("writing the scene");
+    write_glb(&scene, &args.out.join(SCENE_GLB)).map_err(Failure::failed)?;
+    write_obj(&scene, &args.out.join(SCENE_OBJ)).map_err(Failure::failed)?;
+    write_objects_csv(&scene.objects, &args.out.join(OBJECTS_CSV)).map_err(Failure::failed)?;
+    write_scene_json(&args.out.join(SCENE_JSON), &summary).map_err(Failure::failed)?;
+    bar.finish_and_clear();
+    print_summary(&summary, &terrain, &args.out);
+    Ok(())
+}
+
+/// Rejects non-finite and out-of-range numbers before anything is read.
+fn check_numbers(args: &MeshArgs) -> Result<(), Failure> {
+    let positive = [
+        ("--radius", args.radius),
+        ("--max-error", args.max_error),
+        ("--level-height", args.level_height),
+        ("--default-height", args.default_height),
+    ];
+    for (name, v) in positive {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Failure::usage(format!(
+                "{name} {v}: must be a positive number of metres"
+            )));
+        }
+    }
+    if !(args.full_resolution_radius.is_finite() && args.full_resolution_radius >= 0.0) {
+        return Err(Failure::usage(format!(
+            "--full-resolution-radius {}: must be a number of metres >= 0",
+            args.full_resolution_radius
+        )));
+    }
+    if let Some(px) = args.max_pixel_error {
+        if !(px.is_finite() && px > 0.0) {
+            return Err(Failure::usage(format!(
+                "--max-pixel-error {px}: must be a positive number of pixels"
+            )));
+        }
+    }
+    if args.add_mesh.len() != args.at.len() {
+        return Err(Failure::usage(format!(
+            "{} --add-mesh but {} --at: give one --at X,Y,Z per added mesh",
+            args.add_mesh.len(),
+            args.at.len()
+        )));
+    }
+    Ok(())
+}
+
+/// The height sources in order, with the field names and heights of the command line.
+fn height_sources(args: &MeshArgs) -> Vec<HeightSource> {
+    let order: &[HeightSourceArg] = if args.height_source.is_empty() {
+        &[
+            HeightSourceArg::VertexZ,
+            HeightSourceArg::Attribute,
+            HeightSourceArg::Levels,
+            HeightSourceArg::Default,
+        ]
+    } else {
+        &args.height_source
+    };
+    order
+        .iter()
+        .map(|s| match s {
+            HeightSourceArg::VertexZ => HeightSource::VertexZ,
+            HeightSourceArg::Attribute => HeightSource::Attribute(args.height_field.clone()),
+            HeightSourceArg::Levels => HeightSource::Levels {
+                field: args.levels_field.clone(),
+                level_height_m: args.level_height,
+            },
+            HeightSourceArg::Default => HeightSource::Default(args.default_height),
+        })
+        .collect()
+}
+
+/// The site CRS (--crs, else the camera pose's) and the camera centre in it.
+fn site_crs_and_camera(args: &MeshArgs) -> Result<(Crs, Option<Viewpoint>), Failure> {
+    let camera = args
+        .camera
+        .as_ref()
+        .map(|path| {
+            let file = CameraFile::read(path).map_err(Failure::bad_input)?;
+            let pose = file.pose.ok_or_else(|| {
+                Failure::usage(format!(
+                    "camera '{}' has no pose; georeference it first (sitecast calibrate georef or pnp)",
+                    path.display()
+                ))
+            })?;
+            Ok::<_, Failure>((path, file.model.fx(), pose))
+        })
+        .transpose()?;
+    let definition = match (&args.crs, &camera) {
+        (Some(c), _) => c.clone(),
+        (None, Some((_, _, pose))) => pose.crs.clone(),
+        (None, None) => return Err(Failure::usage("give --crs (e.g. EPSG:2154) or --camera")),
+    };
+    let crs = Crs::from_user_input(&definition).map_err(Failure::bad_input)?;
+    if !crs.is_projected() {
+        return Err(Failure::usage(format!(
+            "CRS '{definition}' is not projected; the scene needs metres (e.g. EPSG:2154)"
+        )));
+    }
+    let viewpoint = match camera {
+        None => None,
+        Some((path, focal_px, pose)) => {
+            let c = pose.pose.centre();
+            let mut centre = [c.x, c.y, c.z];
+            if pose.crs != definition {
+                let pose_crs = Crs::from_user_input(&pose.crs).map_err(|e| {
+                    Failure::usage(format!("camera '{}': pose CRS: {e}", path.display()))
+                })?;
+                centre = Transformer::new(&pose_crs, &crs)
+                    .and_then(|t| t.transform_point(centre))
+                    .map_err(|e| Failure::usage(format!("camera '{}': {e}", path.display())))?;
+            }
+            Some(Viewpoint { centre, focal_px })
+        }
+    };
+    Ok((crs, viewpoint))
+}
+
+/// The terrain is built from the DTM's own coordinates, so its horizontal CRS must be the
+/// site's (a vertical component may differ: EPSG:2154 and EPSG:2154+5720 agree).
+fn check_same_horizontal_crs(
+    dtm: &Dtm,
+    crs: &Crs,
+    centre: [f64; 2],
+    path: &Path,
+) -> Result<(), Failure> {
+    let moved = Transformer::new(dtm.crs(), crs)
+        .and_then(|t| t.transform_point([centre[0], centre[1], 0.0]))
+        .map(|p| (p[0] - centre[0]).hypot(p[1] - centre[1]));
+    match moved {
+        Ok(d) if d < 1e-6 => Ok(()),
+        _ => Err(Failure::usage(format!(
+            "DTM '{}' is in {} ({}), not in the scene CRS {}; reproject it with gdalwarp -t_srs or pass --crs {}",
+            path.display(),
+            dtm.crs().name(),
+            dtm.crs().authority_code().unwrap_or_default(),
+            crs.name(),
+            dtm.crs().authority_code().unwrap_or_else(|| "<its CRS>".into()),
+        ))),
+    }
+}
+
+/// The terrain's row of objects.csv: its altitude range.
+fn terrain_object(mesh: &Mesh, frame: &LocalFrame, dtm: &Path) -> ObjectInfo {
+    let z = frame.origin().z;
+    let (lo, hi) = mesh
+        .positions
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(f64::from(p[2])), hi.max(f64::from(p[2])))
+        });
+    let range = (lo <= hi).then_some((z + lo, z + hi));
+    ObjectInfo {
+        id: TERRAIN_ID,
+        kind: ObjectKind::Terrain,
+        source: dtm.display().to_string(),
+        feature_id: None,
+        base_z: range.map(|r| r.0),
+        top_z: range.map(|r| r.1),
+        footprint_area_m2: None,
+    }
+}
+
+fn terrain_json(t: &TerrainReport) -> Value {
+    json!({
+        "triangles": t.triangles,
+        "vertices": t.vertices,
+        "max_error_m": t.max_error_m,
+        "nodata_cells": t.nodata_cells,
+        "holes": t.holes,
+        "seconds": t.seconds,
+    })
+}
+
+fn inputs(args: &MeshArgs) -> Vec<String> {
+    std::iter::once(&args.dtm)
+        .chain(&args.buildings)
+        .chain(&args.camera)
+        .chain(&args.add_mesh)
+        .map(|p| p.display().to_string())
+        .collect()
+}
+
+fn print_summary(summary: &SceneSummary, terrain: &TerrainReport, out: &Path) {
+    let s = &summary.simplification;
+    let bound = match s.max_pixel_error {
+        Some(px) => format!(
+            "{} m, {px} px from the camera",
+            s.max_error_m.unwrap_or_default()
+        ),
+        None => format!("{} m", s.max_error_m.unwrap_or_default()),
+    };
+    println!(
+        "terrain    {} triangles, {} vertices; measured max error {:.3} m (bound {bound}); {} nodata cells in {} holes",
+        terrain.triangles, terrain.vertices, terrain.max_error_m, terrain.nodata_cells, terrain.holes
+    );
+    let o = &summary.objects;
+    println!(
+        "objects    {} buildings, {} added; {} features repaired, {} skipped",
+        o.buildings,
+        o.added,
+        summary.repaired.len(),
+        summary.skipped.len()
+    );
+    for (what, notes) in [
+        ("skipped", &summary.skipped),
+        ("repaired", &summary.repaired),
+    ] {
+        for n in notes.iter().take(MAX_LISTED) {
+            println!("  {what} {}: {}", n.feature_id, n.reason);
+        }
+        if notes.len() > MAX_LISTED {
+            println!(
+                "  … and {} more {what} (all in {SCENE_JSON})",
+                notes.len() - MAX_LISTED
+            );
+        }
+    }
+    let [x, y, z] = summary.origin;
+    println!(
+        "scene      {} triangles, {} vertices, {} objects; origin {x:.3}, {y:.3}, {z:.3} ({}) → {}",
+        summary.triangles,
+        summary.vertices,
+        o.total,
+        summary.crs,
+        out.display()
+    );
+}
+
+/// `N` comma-separated finite numbers.
+fn parse_coords<const N: usize>(text: &str) -> Result<[f64; N], String> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("'{text}': {e}"))?;
+    let names = ["X", "Y", "Z"][..N].join(",");
+    values
+        .try_into()
+        .ok()
+        .filter(|v: &[f64; N]| v.iter().all(|c| c.is_finite()))
+        .ok_or_else(|| format!("'{text}': expected {N} finite numbers {names}"))
+}
+
+/// `min` or `pNN` (a percentile in [0, 100]).
+fn parse_base(text: &str) -> Result<BaseHeight, String> {
+    if text == "min" {
+        return Ok(BaseHeight::Minimum);
+    }
+    text.strip_prefix('p')
+        .and_then(|p| p.parse::<f64>().ok())
+        .filter(|p| (0.0..=100.0).contains(p))
+        .map(BaseHeight::Percentile)
+        .ok_or_else(|| format!("'{text}': expected min or a percentile p0 … p100 (e.g. p50)"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coordinates_and_bases_parse_or_explain() {
+        assert_eq!(parse_coords::<2>("628000.5, -3").unwrap(), [628000.5, -3.0]);
+        assert!(parse_coords::<3>("1,2").unwrap_err().contains("X,Y,Z"));
+        assert!(parse_coords::<2>("1,nan").is_err());
+        assert_eq!(parse_base("min").unwrap(), BaseHeight::Minimum);
+        assert_eq!(parse_base("p50").unwrap(), BaseHeight::Percentile(50.0));
+        assert!(parse_base("p101").is_err());
+        assert!(parse_base("median").is_err());
+    }
+}

@@ -1,0 +1,207 @@
+use std::ffi::{OsStr, OsString};
+use std::path::{Path, PathBuf};
+
+use sitecast_scene::io::load_scene;
+use sitecast_scene::mesh::ObjectKind;
+
+use crate::util::*;
+
+fn site(file: &str) -> PathBuf {
+    fixtures().join("site-small").join(file)
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn issue4_mesh_fixture_site() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("scene");
+    let out = sitecast!(
+        "mesh",
+        "--dtm",
+        site("dtm.tif"),
+        "--buildings",
+        site("buildings.gpkg"),
+        "--camera",
+        site("camera.json"),
+        "--radius",
+        "1900",
+        "--max-error",
+        "0.5",
+        "--out",
+        &out_dir
+    );
+    assert_success(&out);
+    assert_eq!(
+        listing(&out_dir),
+        ["objects.csv", "scene.glb", "scene.json", "scene.obj"]
+    );
+    let text = stdout(&out);
+    assert!(text.contains("52 buildings"), "{text}");
+    assert!(text.contains("measured max error"), "{text}");
+
+    let summary = json(&out_dir.join("scene.json"));
+    assert_eq!(summary["crs"], "EPSG:2154");
+    // The origin is the camera centre.
+    assert_eq!(
+        summary["origin"],
+        serde_json::json!([628000.0, 6848000.0, 172.0])
+    );
+    assert_eq!(summary["objects"]["terrain"], 1);
+    assert_eq!(summary["objects"]["buildings"], 52);
+    assert_eq!(summary["objects"]["total"], 53);
+    assert_eq!(summary["simplification"]["max_error_m"], 0.5);
+    assert_eq!(summary["simplification"]["max_pixel_error"], 0.5);
+    assert!(
+        summary["simplification"]["measured_max_error_m"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    // The fixture's deliberate quirks are repaired and reported with their feature ids.
+    assert!(summary["repaired"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r["feature_id"].as_str().unwrap().starts_with("BATIMENT")));
+    assert!(summary["command"].as_str().unwrap().contains("mesh"));
+    assert_eq!(summary["inputs"].as_array().unwrap().len(), 3);
+    assert_eq!(summary["files"].as_array().unwrap().len(), 4);
+    assert_eq!(summary["terrain"]["holes"], 2);
+
+    let csv = std::fs::read_to_string(out_dir.join("objects.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.iter().filter(|r| r.contains(",terrain,")).count(), 1);
+    assert_eq!(rows.iter().filter(|r| r.contains(",building,")).count(), 52);
+
+    let scene = load_scene(&out_dir).unwrap();
+    assert_eq!(scene.origin, [628000.0, 6848000.0, 172.0]);
+    assert_eq!(scene.objects.len(), 53);
+    assert_eq!(scene.objects[0].kind, ObjectKind::Terrain);
+    let mut ids = scene.mesh.triangle_ids.clone();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids, (1..=53).collect::<Vec<u32>>());
+    assert_eq!(
+        scene.mesh.triangle_count(),
+        summary["triangles"].as_u64().unwrap() as usize
+    );
+    // The OBJ copy holds the same triangles.
+    let obj = load_scene(&out_dir.join("scene.obj")).unwrap();
+    assert_eq!(obj.mesh.triangle_count(), scene.mesh.triangle_count());
+    assert_eq!(obj.objects, scene.objects);
+}
+
+#[test]
+fn issue4_mesh_with_centre_and_an_added_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let mast = dir.path().join("mast.obj");
+    std::fs::write(&mast, "v 0 0 0\nv 2 0 0\nv 0 0 40\nf 1 2 3\n").unwrap();
+    let out_dir = dir.path().join("scene");
+    let out = sitecast!(
+        "mesh",
+        "--dtm",
+        site("dtm.tif"),
+        "--buildings",
+        site("buildings.gpkg"),
+        "--crs",
+        "EPSG:2154",
+        "--center",
+        "628000,6848000",
+        "--radius",
+        "400",
+        "--max-error",
+        "1",
+        "--height-source",
+        "attribute,default",
+        "--base",
+        "p50",
+        "--add-mesh",
+        &mast,
+        "--at",
+        "628010,6848010,170",
+        "--out",
+        &out_dir
+    );
+    assert_success(&out);
+    let scene = load_scene(&out_dir).unwrap();
+    let last = scene.objects.last().unwrap();
+    assert_eq!(last.kind, ObjectKind::Added);
+    assert_eq!(last.id as usize, scene.objects.len());
+    assert_eq!(last.top_z, Some(210.0));
+    // Without a camera the origin is the centre at the DTM's height there.
+    assert_eq!(scene.origin[..2], [628000.0, 6848000.0]);
+    let summary = json(&out_dir.join("scene.json"));
+    assert!(summary["simplification"]["max_pixel_error"].is_null());
+    assert_eq!(summary["objects"]["added"], 1);
+}
+
+/// `--dtm DTM --radius 300` then `more`, as arguments.
+fn args_with(dtm: &Path, more: &[&OsStr]) -> Vec<OsString> {
+    let mut args: Vec<OsString> = vec!["--dtm".into(), dtm.into(), "--radius".into(), "300".into()];
+    args.extend(more.iter().map(|a| a.to_os_string()));
+    args
+}
+
+/// Runs `sitecast mesh ARGS --out DIR/scene` and checks it exits 2 naming `named`, writing
+/// nothing.
+fn assert_refused(args: &[OsString], named: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("scene");
+    let mut all: Vec<&OsStr> = vec!["mesh".as_ref()];
+    all.extend(args.iter().map(OsString::as_os_str));
+    all.extend(["--out".as_ref(), out_dir.as_os_str()]);
+    let out = run(&all);
+    assert_bad_input(&out);
+    let message = stderr(&out);
+    assert!(message.contains(named), "{named} not in: {message}");
+    assert!(!out_dir.exists(), "nothing is written on bad input");
+}
+
+#[test]
+fn issue4_mesh_bad_inputs_exit_2_and_write_nothing() {
+    let dtm = site("dtm.tif");
+    let dir = tempfile::tempdir().unwrap();
+    let at_centre: [&OsStr; 4] =
+        ["--crs", "EPSG:2154", "--center", "628000,6848000"].map(OsStr::new);
+
+    let missing = dir.path().join("missing.tif");
+    assert_refused(&args_with(&missing, &at_centre), "missing.tif");
+
+    let far = ["--crs", "EPSG:2154", "--center", "700000,6900000"].map(OsStr::new);
+    assert_refused(&args_with(&dtm, &far), "dtm.tif");
+
+    let unknown = ["--crs", "EPSG:999999", "--center", "628000,6848000"].map(OsStr::new);
+    assert_refused(&args_with(&dtm, &unknown), "EPSG:999999");
+
+    // An ASCII grid without a .prj has no CRS.
+    let asc = dir.path().join("nocrs.asc");
+    std::fs::write(
+        &asc,
+        "ncols 2\nnrows 2\nxllcorner 627990\nyllcorner 6847990\ncellsize 10\n1 2\n3 4\n",
+    )
+    .unwrap();
+    assert_refused(&args_with(&asc, &at_centre), "nocrs.asc");
+
+    let junk = dir.path().join("junk.gpkg");
+    std::fs::write(&junk, "not a geopackage").unwrap();
+    let mut more = at_centre.to_vec();
+    more.extend([OsStr::new("--buildings"), junk.as_os_str()]);
+    assert_refused(&args_with(&dtm, &more), "junk.gpkg");
+
+    let unposed = dir.path().join("unposed.json");
+    std::fs::write(
+        &unposed,
+        r#"{"image_size": [640, 480], "camera_matrix": [[500, 0, 320], [0, 500, 240], [0, 0, 1]],
+            "dist_coeffs": [0, 0, 0, 0, 0]}"#,
+    )
+    .unwrap();
+    let camera = [OsStr::new("--camera"), unposed.as_os_str()];
+    assert_refused(&args_with(&dtm, &camera), "unposed.json");
+
+    let mut more = at_centre.to_vec();
+    more.extend(["--add-mesh", "mast.obj"].map(OsStr::new));
+    assert_refused(&args_with(&dtm, &more), "--at");
+}
