@@ -24,12 +24,21 @@ deps:
 	fi
 	@command -v $(CARGO) >/dev/null || { echo "error: cargo not found; install a Rust toolchain with rustup first" >&2; exit 1; }
 
-# The main job on the bundled site. Until the site pipeline lands, it generates the synthetic
-# site (the one committed under fixtures/site-small) and describes what it wrote.
+# The main job on the bundled site, as far as it exists: calibrate the camera from synthetic
+# GPS-tagged target views, check its registration against the true camera, and build the 3D
+# model of its surroundings from the bundled DTM and buildings.
+SITECAST := ./target/release/sitecast
+SITE := fixtures/site-small
 demo: deps
 	$(CARGO) build --release --locked
-	./target/release/sitecast synth site --out $(DEMO_DIR)/site --seed 1 --size small
-	./target/release/sitecast camera show $(DEMO_DIR)/site/camera.json
+	$(SITECAST) synth views --camera $(SITE)/camera.json --out $(DEMO_DIR)/views --outliers 3 -q
+	$(SITECAST) calibrate all $(DEMO_DIR)/views/views.json --crs EPSG:2154 \
+	  --out $(DEMO_DIR)/camera.json --report $(DEMO_DIR)/calibration
+	@echo "registration error of the calibrated camera against the true one (pixels):"
+	$(SITECAST) camera compare $(SITE)/camera.json $(DEMO_DIR)/camera.json
+	$(SITECAST) mesh --dtm $(SITE)/dtm.tif --buildings $(SITE)/buildings.gpkg \
+	  --camera $(DEMO_DIR)/camera.json --radius 1900 --max-error 0.5 --out $(DEMO_DIR)/scene
+	@echo "demo outputs in $(DEMO_DIR): camera.json, calibration/ (report), scene/ (scene.glb for Blender)"
 
 # Every test: unit, integration and doc tests of the whole workspace.
 test: deps

@@ -373,3 +373,19 @@ fn issue3_bad_calibration_inputs_exit_2_and_write_nothing() {
         listing(&out)
     );
 }
+
+#[test]
+fn issue3_a_view_with_one_gross_outlier_keeps_its_other_corners() {
+    // Seed 1 with three outliers puts a 29 px outlier in img_0033, whose biased pose once made
+    // 26 of its corners look like outliers and the whole view was thrown away.
+    let dir = tempfile::tempdir().unwrap();
+    let (views, _) = synthetic_views(dir.path(), &["--outliers", "3"]);
+    let camera = dir.path().join("camera.json");
+    let out = sitecast!("calibrate", "intrinsics", &views, "--out", &camera);
+    assert_success(&out);
+    assert!(
+        stdout(&out).contains("(0 views, 3 corners rejected)"),
+        "{}",
+        stdout(&out)
+    );
+}

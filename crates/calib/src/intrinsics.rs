@@ -844,20 +844,43 @@ fn update_corner_exclusions(
         let outliers: Vec<usize> = errs
             .iter()
             .enumerate()
-            .filter(|(_, e)| e.map_or(f64::INFINITY, |e| e.norm()) > limit)
+            .filter(|(_, e)| corner_error(e) > limit)
             .map(|(c, _)| c)
             .collect();
         if corner_count - outliers.len() < min_corners {
-            s.rejected = Some(format!(
-                "{} of its {corner_count} corners are outliers (> {limit:.2} px)",
-                outliers.len()
-            ));
+            // One gross outlier drags its view's pose and so inflates every other residual
+            // of the view: drop the worst corner alone and judge the view again once its pose
+            // is refitted, up to a quarter of its corners, before giving up on the view.
+            let worst = errs
+                .iter()
+                .enumerate()
+                .filter(|(c, _)| !s.outliers.contains(c))
+                .max_by(|a, b| corner_error(a.1).total_cmp(&corner_error(b.1)))
+                .map(|(c, _)| c);
+            match worst {
+                Some(c) if s.outliers.len() < corner_count / 4 => {
+                    s.outliers.push(c);
+                    s.outliers.sort_unstable();
+                }
+                _ => {
+                    s.rejected = Some(format!(
+                        "{} of its {corner_count} corners are outliers (> {limit:.2} px)",
+                        outliers.len()
+                    ));
+                }
+            }
             changed = true;
+            continue;
         }
         changed |= outliers != s.outliers;
         s.outliers = outliers;
     }
     changed
+}
+
+/// A corner's error length, infinite where it cannot be projected.
+fn corner_error(e: &Option<Vector2<f64>>) -> f64 {
+    e.map_or(f64::INFINITY, |e| e.norm())
 }
 
 fn check_enough_views(views: &ViewsFile, state: &[ViewState]) -> Result<(), CalibError> {

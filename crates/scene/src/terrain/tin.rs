@@ -57,7 +57,7 @@ const FORCED: u8 = 2;
 
 /// Builds an error-bounded TIN of a row-major grid (`NaN` = nodata), every valid sample within
 /// `max_error` (metres; raised to 1e-6 m when smaller or NaN) of the TIN. Grids narrower than 2
-/// samples in either direction give an empty TIN.
+/// samples in either direction, or of 2³² samples or more, give an empty TIN.
 pub fn tin_from_grid(heights: &[f32], width: usize, height: usize, max_error: f32) -> Tin {
     build(
         heights,
@@ -73,12 +73,25 @@ pub fn tin_from_grid(heights: &[f32], width: usize, height: usize, max_error: f3
 
 /// [`tin_from_grid`] with per-sample tolerances and forced vertices.
 pub(crate) fn build(heights: &[f32], width: usize, height: usize, c: &Constraints) -> Tin {
-    if width < 2 || height < 2 || heights.len() != width * height || width > i32::MAX as usize {
+    if width < 2 || height < 2 || heights.len() != width * height || heights.len() > NONE as usize {
         return Tin::default();
     }
     let mut d = Delatin::new(heights, width, height, c);
     d.run();
     d.into_tin()
+}
+
+/// Bookkeeping of one triangle slot.
+#[derive(Clone, Copy)]
+struct Meta {
+    /// Bumped whenever the slot is rewritten.
+    version: u32,
+    /// Version last rasterised, so a triangle pending twice is rasterised once.
+    rasterised: u32,
+    /// Current bucket when queued, `NONE` otherwise (stale queue entries are skipped).
+    priority: u32,
+    /// Sample (row-major index) the triangle would insert next.
+    candidate: u32,
 }
 
 /// The state of the refinement.
@@ -91,22 +104,18 @@ struct Delatin<'a> {
     class: Option<Vec<u8>>,
     /// `special_prefix[y]` = number of rows before `y` holding a classed sample.
     special_prefix: Vec<u32>,
-    coords: Vec<[i32; 2]>,
-    /// Three vertex indices per triangle; half-edge `e` goes from `tris[e]` to `tris[next(e)]`.
+    /// Grid width as the divisor that turns a vertex (its sample index) into `[x, y]`.
+    width_u32: u32,
+    /// Three vertices per triangle, each its row-major sample index `y·width + x` (no vertex
+    /// table: the flips read coordinates without a dependent cache miss); half-edge `e` goes from `tris[e]` to `tris[next(e)]`.
     tris: Vec<u32>,
     /// Opposite half-edge of each half-edge, `NONE` on the grid's outer boundary.
     halfedges: Vec<u32>,
-    /// Sample each triangle would insert next.
-    candidates: Vec<[i32; 2]>,
-    /// Bumped whenever a triangle slot is rewritten, so stale queue entries are skipped.
-    version: Vec<u32>,
-    /// Version last rasterised, so a triangle pending twice is rasterised once.
-    rasterised: Vec<u32>,
+    /// Per-triangle bookkeeping, one 16-byte record (one cache line access per triangle).
+    meta: Vec<Meta>,
     pending: Vec<u32>,
     /// Triangles by priority; see [`BucketQueue`].
     queue: BucketQueue,
-    /// Current bucket of each queued triangle, `NONE` when not queued.
-    priority: Vec<u32>,
     /// Coordinates fit `in_circle` in i64 (grids up to 16384 samples a side).
     small: bool,
     flip_stack: Vec<u32>,
@@ -232,15 +241,12 @@ impl<'a> Delatin<'a> {
             tolerance: c.tolerance.filter(|t| t.len() == heights.len()),
             class,
             special_prefix,
-            coords: Vec::new(),
+            width_u32: width as u32,
             tris: Vec::new(),
             halfedges: Vec::new(),
-            candidates: Vec::new(),
-            version: Vec::new(),
-            rasterised: Vec::new(),
+            meta: Vec::new(),
             pending: Vec::new(),
             queue: BucketQueue::new(),
-            priority: Vec::new(),
             small: width.max(height) <= 1 << 14,
             flip_stack: Vec::new(),
         };
@@ -258,7 +264,7 @@ impl<'a> Delatin<'a> {
     fn run(&mut self) {
         while let Some((t, bucket)) = self.queue.pop() {
             let t = t as usize;
-            if self.priority[t] != bucket {
+            if self.meta[t].priority != bucket {
                 continue;
             }
             self.step(t);
@@ -266,9 +272,13 @@ impl<'a> Delatin<'a> {
         }
     }
 
+    /// Grid position of vertex `p`.
+    fn xy(&self, p: u32) -> [i32; 2] {
+        [(p % self.width_u32) as i32, (p / self.width_u32) as i32]
+    }
+
     fn add_point(&mut self, p: [i32; 2]) -> u32 {
-        self.coords.push(p);
-        (self.coords.len() - 1) as u32
+        p[1] as u32 * self.width_u32 + p[0] as u32
     }
 
     /// Writes triangle `abc` with the given opposite half-edges into slot `e / 3` (a new slot
@@ -290,10 +300,12 @@ impl<'a> Delatin<'a> {
                 let e = self.tris.len() as u32;
                 self.tris.extend([0, 0, 0]);
                 self.halfedges.extend([NONE; 3]);
-                self.candidates.push([0, 0]);
-                self.version.push(0);
-                self.rasterised.push(NONE);
-                self.priority.push(NONE);
+                self.meta.push(Meta {
+                    version: 0,
+                    rasterised: NONE,
+                    priority: NONE,
+                    candidate: 0,
+                });
                 e
             }
         };
@@ -305,8 +317,9 @@ impl<'a> Delatin<'a> {
                 self.halfedges[h as usize] = e + i as u32;
             }
         }
-        self.version[t] = self.version[t].wrapping_add(1);
-        self.priority[t] = NONE;
+        let m = &mut self.meta[t];
+        m.version = m.version.wrapping_add(1);
+        m.priority = NONE;
         self.pending.push(t as u32);
         e
     }
@@ -315,15 +328,16 @@ impl<'a> Delatin<'a> {
         let pending = std::mem::take(&mut self.pending);
         for &t in &pending {
             let t = t as usize;
-            if self.rasterised[t] == self.version[t] {
+            if self.meta[t].rasterised == self.meta[t].version {
                 continue;
             }
-            self.rasterised[t] = self.version[t];
+            self.meta[t].rasterised = self.meta[t].version;
             let scan = self.scan(t);
-            self.candidates[t] = scan.candidate;
+            let [x, y] = scan.candidate;
+            self.meta[t].candidate = y as u32 * self.width_u32 + x as u32;
             if scan.priority > 1.0 {
                 let bucket = BucketQueue::bucket(scan.priority);
-                self.priority[t] = bucket;
+                self.meta[t].priority = bucket;
                 self.queue.push(t as u32, bucket);
             }
         }
@@ -332,7 +346,7 @@ impl<'a> Delatin<'a> {
     }
 
     fn vertex(&self, t: usize, i: usize) -> [i32; 2] {
-        self.coords[self.tris[3 * t + i] as usize]
+        self.xy(self.tris[3 * t + i])
     }
 
     /// Rasterises triangle `t` over the grid and returns its priority and candidate.
@@ -489,13 +503,9 @@ impl<'a> Delatin<'a> {
     fn step(&mut self, t: usize) {
         let e0 = 3 * t as u32;
         let (p0, p1, p2) = (self.tris[3 * t], self.tris[3 * t + 1], self.tris[3 * t + 2]);
-        let (a, b, c) = (
-            self.coords[p0 as usize],
-            self.coords[p1 as usize],
-            self.coords[p2 as usize],
-        );
-        let p = self.candidates[t];
-        let pn = self.add_point(p);
+        let (a, b, c) = (self.xy(p0), self.xy(p1), self.xy(p2));
+        let pn = self.meta[t].candidate;
+        let p = self.xy(pn);
         if cross(a, b, p) == 0 {
             self.split_edge(pn, e0);
         } else if cross(b, c, p) == 0 {
@@ -566,7 +576,7 @@ impl<'a> Delatin<'a> {
                 self.tris[al as usize],
                 self.tris[bl as usize],
             );
-            let c = |p: u32| self.coords[p as usize];
+            let c = |p: u32| self.xy(p);
             if !in_circle(c(pr), c(pl), c(p0), c(p1), self.small) {
                 continue;
             }
@@ -581,11 +591,8 @@ impl<'a> Delatin<'a> {
 
     /// The triangles whose three vertices are valid, with their vertices re-indexed.
     fn into_tin(self) -> Tin {
-        let valid = |p: u32| {
-            let [x, y] = self.coords[p as usize];
-            !self.heights[y as usize * self.width + x as usize].is_nan()
-        };
-        let mut index = vec![NONE; self.coords.len()];
+        let valid = |p: u32| !self.heights[p as usize].is_nan();
+        let mut index = vec![NONE; self.heights.len()];
         let mut tin = Tin::default();
         for t in self.tris.chunks_exact(3) {
             if !t.iter().all(|&p| valid(p)) {
@@ -595,7 +602,7 @@ impl<'a> Delatin<'a> {
             let tri = [t[0], t[2], t[1]].map(|p| {
                 if index[p as usize] == NONE {
                     index[p as usize] = tin.vertices.len() as u32;
-                    let [x, y] = self.coords[p as usize];
+                    let [x, y] = self.xy(p);
                     tin.vertices.push([x as u32, y as u32]);
                 }
                 index[p as usize]
