@@ -10,7 +10,7 @@ DEB_PACKAGES := libgdal-dev gdal-bin pkg-config gcc g++ libc6-dev make
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEMO_DIR ?= out/demo
 
-.PHONY: demo test deps lint fixtures peers bench-calib
+.PHONY: demo test deps lint fixtures peers bench-calib bench-scene
 
 deps:
 	@missing=""; \
@@ -64,3 +64,8 @@ peers: $(PEERS)
 # in the same run.
 bench-calib: deps $(PEERS)
 	SITECAST_PEER_PYTHON=$(CURDIR)/$(PEERS) $(CARGO) bench --locked -p sitecast-calib --bench calibration
+
+# Scene benchmarks: the terrain TIN on 2001×2001 grids with pydelatin timed on the same grids
+# in the same run, and LOD1 extrusion of 10,000 footprints.
+bench-scene: deps $(PEERS)
+	SITECAST_PEER_PYTHON=$(CURDIR)/$(PEERS) $(CARGO) bench --locked -p sitecast-scene

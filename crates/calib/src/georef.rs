@@ -219,7 +219,11 @@ pub(crate) fn positions_to_site(
                 }
             ));
         }
-        src.vertical_datum()
+        // Heights pass as measured: say in whose terms, even when the CRS names no datum.
+        Some(
+            src.vertical_datum()
+                .unwrap_or_else(|| format!("heights as given in {source_crs}")),
+        )
     };
     Ok(SitePositions {
         points: out,

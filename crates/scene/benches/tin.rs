@@ -3,9 +3,9 @@
 //! reference regime: smooth ≈ 274 k triangles at 0.1 m, rough ≈ 1.09 M at 0.5 m and ≈ 5.6 M at
 //! 0.1 m for pydelatin).
 //!
-//! Each grid is saved as `$TMPDIR/sitecast_tin_<terrain>.npy`; when `/tmp/peers/bin/python`
-//! and `/work/shared/peers/tin_pydelatin.py` exist (override with `SITECAST_PEER_PYTHON`,
-//! `SITECAST_PEER_SCRIPT`), the peer runs on that file and a comparison table is printed
+//! Each grid is saved as `$TMPDIR/sitecast_tin_<terrain>.npy`; when `SITECAST_PEER_PYTHON`
+//! names a Python with pydelatin (`make peers`; `make bench-scene` sets it), the peer
+//! `shared/peers/tin_pydelatin.py` beside the repository runs on that file and a comparison table is printed
 //! before criterion's own measurements: medians of `SITECAST_TIN_REPS` (default 3) alternating
 //! runs of each side, the figures to quote. Criterion measures the rough cases only when
 //! `SITECAST_TIN_CRITERION_ROUGH` is set; `SITECAST_TIN_ONLY=rough_0.5` keeps the cases whose
@@ -97,9 +97,9 @@ fn write_npy(path: &Path, z: &[f32]) -> std::io::Result<()> {
 
 /// pydelatin's `triangles vertices seconds` on `path`, if the peer is installed.
 fn peer(path: &Path, max_error: f32) -> Option<(usize, f64)> {
-    let python = std::env::var("SITECAST_PEER_PYTHON").unwrap_or("/tmp/peers/bin/python".into());
-    let script = std::env::var("SITECAST_PEER_SCRIPT")
-        .unwrap_or("/work/shared/peers/tin_pydelatin.py".into());
+    let python = std::env::var("SITECAST_PEER_PYTHON").ok()?;
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/peers/tin_pydelatin.py");
     let out = Command::new(python)
         .arg(script)
         .arg(path)
