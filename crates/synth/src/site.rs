@@ -261,13 +261,7 @@ impl Site {
             },
             buildings: truths,
         };
-        let text = serde_json::to_string_pretty(&manifest).map_err(SynthError::Json)?;
-        sitecast_output::write_bytes(&files.manifest, text.as_bytes()).map_err(|source| {
-            SynthError::Write {
-                path: files.manifest.clone(),
-                source,
-            }
-        })?;
+        write_json(&files.manifest, &manifest)?;
         Ok(files)
     }
 
@@ -285,6 +279,15 @@ impl Site {
             levels: plan.levels,
         }
     }
+}
+
+/// Writes `value` as pretty-printed JSON, atomically.
+pub(crate) fn write_json(path: &Path, value: &impl Serialize) -> Result<(), SynthError> {
+    let text = serde_json::to_string_pretty(value).map_err(SynthError::Json)?;
+    sitecast_output::write_bytes(path, text.as_bytes()).map_err(|source| SynthError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// The true camera: a pinhole with mild barrel distortion, on a mast above the site centre.

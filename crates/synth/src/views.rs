@@ -378,13 +378,7 @@ pub fn write_views(
         generator: command,
         truth: &set.truth,
     };
-    let text = serde_json::to_string_pretty(&truth).map_err(SynthError::Json)?;
-    sitecast_output::write_bytes(&files.truth, text.as_bytes()).map_err(|source| {
-        SynthError::Write {
-            path: files.truth.clone(),
-            source,
-        }
-    })?;
+    crate::site::write_json(&files.truth, &truth)?;
     Ok(files)
 }
 
