@@ -170,6 +170,31 @@ pub(crate) fn titled<'a>(
 }
 
 /// Smallest and largest of the values, if there are any.
+/// Splits a polyline into runs of the points `keep` accepts (a rejected point breaks the
+/// line); returns the runs and how many points were rejected.
+pub(crate) fn usable_runs(
+    points: &[(f64, f64)],
+    keep: impl Fn(f64, f64) -> bool,
+) -> (Vec<Vec<(f64, f64)>>, usize) {
+    let mut runs = Vec::new();
+    let mut run = Vec::new();
+    let mut rejected = 0;
+    for &(x, y) in points {
+        if keep(x, y) {
+            run.push((x, y));
+        } else {
+            rejected += 1;
+            if !run.is_empty() {
+                runs.push(std::mem::take(&mut run));
+            }
+        }
+    }
+    if !run.is_empty() {
+        runs.push(run);
+    }
+    (runs, rejected)
+}
+
 pub(crate) fn span(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
     values.into_iter().fold(None, |acc, v| match acc {
         None => Some((v, v)),

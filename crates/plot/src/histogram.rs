@@ -6,7 +6,7 @@ use plotters::prelude::*;
 
 use crate::common::{
     draw_empty, draw_note, fmt_tick, pad_linear, render, skipped_note, span, tick_chars, titled,
-    usable, Area, DrawResult, Theme, FAMILY, GRID, REJECTED,
+    usable, usable_runs, Area, DrawResult, Theme, FAMILY, GRID, REJECTED,
 };
 use crate::{PlotError, Size};
 
@@ -71,24 +71,10 @@ fn draw(
     let skipped_bins = values.len() - bins.len();
 
     // The curve as runs of usable points (a skipped point breaks the line).
-    let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
-    let mut skipped_points = 0;
-    if let Some((points, _)) = curve {
-        let mut run = Vec::new();
-        for &(x, y) in points {
-            if usable(x) && usable(y) {
-                run.push((x, y));
-            } else {
-                skipped_points += 1;
-                if !run.is_empty() {
-                    runs.push(std::mem::take(&mut run));
-                }
-            }
-        }
-        if !run.is_empty() {
-            runs.push(run);
-        }
-    }
+    let (runs, skipped_points) = match curve {
+        Some((points, _)) => usable_runs(points, |x, y| usable(x) && usable(y)),
+        None => (Vec::new(), 0),
+    };
     let mut note = skipped_note(skipped_bins, "bin", "not finite or empty width");
     let curve_note = skipped_note(skipped_points, "curve point", "not finite");
     if !curve_note.is_empty() {

@@ -7,7 +7,7 @@ use plotters::prelude::*;
 
 use crate::common::{
     draw_empty, draw_note, fmt_tick, pad_linear, pad_log, render, skipped_note, span, tick_chars,
-    titled, usable, Area, DrawResult, Theme, FAMILY, GRID,
+    titled, usable, usable_runs, Area, DrawResult, Theme, FAMILY, GRID,
 };
 use crate::{PlotError, Series, SeriesStyle, Size};
 
@@ -82,21 +82,8 @@ fn draw(
     let mut skipped = 0;
     let mut prepared = Vec::with_capacity(series.len());
     for (i, s) in series.iter().enumerate() {
-        let mut runs = Vec::new();
-        let mut run = Vec::new();
-        for &(x, y) in &s.points {
-            if fits(x, log_x) && fits(y, log_y) {
-                run.push((x, y));
-            } else {
-                skipped += 1;
-                if !run.is_empty() {
-                    runs.push(std::mem::take(&mut run));
-                }
-            }
-        }
-        if !run.is_empty() {
-            runs.push(run);
-        }
+        let (runs, rejected) = usable_runs(&s.points, |x, y| fits(x, log_x) && fits(y, log_y));
+        skipped += rejected;
         prepared.push(Prepared {
             series: s,
             runs,
