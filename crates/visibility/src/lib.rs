@@ -20,6 +20,9 @@
 //!   `luminance`, `sky-model`, `sinusoid`, `any-orientation` and `normals` profiles, with
 //!   per-image normalisation and clear-sky selection, accumulated in streaming form.
 //! - [`raster`]: the depth step's `normals.tif` read back, and the map's PNG preview.
+//! - [`prediction`]: before a camera is installed, the expected relative error of the
+//!   visibility estimate at each true V and over Table 1's ranges, for a model of its pose
+//!   (the relative scatter ρ and noise floor assumed; quadrature, not simulation).
 //!
 //! The models are pure maths; only [`series`] and [`raster`] read files (results are written
 //! by the CLI, atomically). Angles are radians in code and degrees (names ending in `_deg`)
@@ -74,6 +77,7 @@ pub mod lambertian_profiles;
 pub mod measure;
 pub mod model;
 pub mod model_file;
+pub mod prediction;
 pub mod raster;
 pub mod series;
 pub mod sky;

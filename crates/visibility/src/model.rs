@@ -57,8 +57,11 @@ pub enum DepthModel {
     },
 }
 
+/// Width of the pixel-wise model's depth bins, in ln d.
+const POOLING_LOG_WIDTH: f64 = 0.01;
+
 /// φ(z) = (1 − e^(−z)) / z, with φ(0) = 1.
-fn phi(z: f64) -> f64 {
+pub(crate) fn phi(z: f64) -> f64 {
     if z.abs() < 1e-8 {
         1.0 - z / 2.0
     } else {
@@ -89,19 +92,54 @@ impl DepthModel {
         }
     }
 
-    /// The V with A(V) = `a`, by bisection in ln V over [V_MIN_M, V_MAX_M]; `None` when `a`
-    /// is at or beyond A's value at an end of that range.
+    /// The V with A(V) = `a`, in ln V over [V_MIN_M, V_MAX_M]; `None` when `a` is at or
+    /// beyond A's value at an end of that range.
     pub fn invert(&self, a: f64) -> Option<f64> {
-        let (mut lo, mut hi) = (V_MIN_M.ln(), V_MAX_M.ln());
-        if !(a > self.attenuation(V_MIN_M) && a < self.attenuation(V_MAX_M)) {
+        self.invert_between(a, self.attenuation(V_MIN_M), self.attenuation(V_MAX_M))
+    }
+
+    /// [`DepthModel::invert`] with A(V_MIN_M) and A(V_MAX_M) already known.
+    ///
+    /// A is increasing, so the root of g(u) = A(eᵘ) − a is bracketed by the ends; it is found
+    /// by the Illinois variant of regula falsi (superlinear, and the bracket always holds the
+    /// root), which needs some 10 to 20 evaluations of A where bisection needs ~50 for the
+    /// same precision — it matters for the pixel-wise model, whose A sums thousands of
+    /// exponentials. Iteration stops when the bracket is a few ulps of ln V wide, as bisection's
+    /// would.
+    fn invert_between(&self, a: f64, a_min: f64, a_max: f64) -> Option<f64> {
+        if !(a > a_min && a < a_max) {
             return None;
         }
-        for _ in 0..100 {
-            let mid = 0.5 * (lo + hi);
-            if self.attenuation(mid.exp()) < a {
-                lo = mid;
+        let (mut lo, mut hi) = (V_MIN_M.ln(), V_MAX_M.ln());
+        let (mut g_lo, mut g_hi) = (a_min - a, a_max - a);
+        // Which end was kept on the previous step (−1 lo, +1 hi, 0 neither).
+        let mut kept = 0;
+        for _ in 0..200 {
+            if hi - lo <= 4.0 * f64::EPSILON * hi.abs().max(1.0) {
+                break;
+            }
+            let mut u = (lo * g_hi - hi * g_lo) / (g_hi - g_lo);
+            if !(u > lo && u < hi) {
+                u = 0.5 * (lo + hi);
+            }
+            let g = self.attenuation(u.exp()) - a;
+            if g == 0.0 {
+                return Some(u.exp());
+            }
+            if g < 0.0 {
+                lo = u;
+                g_lo = g;
+                if kept == 1 {
+                    g_hi *= 0.5;
+                }
+                kept = 1;
             } else {
-                hi = mid;
+                hi = u;
+                g_hi = g;
+                if kept == -1 {
+                    g_lo *= 0.5;
+                }
+                kept = -1;
             }
         }
         Some((0.5 * (lo + hi)).exp())
@@ -109,9 +147,12 @@ impl DepthModel {
 
     /// The pixel-wise model of pixels at `depths_m` (metres, NaN or ≤ 0 skipped) carrying
     /// `mass` (their weight × clear-sky contrast, ≥ 0): pixels are pooled in log-spaced depth
-    /// bins 0.1 % wide at their mass-weighted mean depth, which changes A(V) by less than
-    /// (0.001 · 3d/V)² / 2 relative — under 10⁻⁵ wherever e^(−3d/V) still matters — and keeps
-    /// model.json small. `None` without any mass.
+    /// bins 1 % wide at their mass-weighted mean depth. Within a bin e^(−3d/V) is convex in
+    /// d, so pooling at the mean changes A(V) by at most (0.01 · 3d/V)² / 8 relative, under
+    /// 2·10⁻⁴ wherever e^(−3d/V) still matters (3d/V ≤ 4), far below any image's scatter
+    /// about the model; and a scene spanning 20 m to 2 km needs some 460 bins, which keeps
+    /// every evaluation of A(V) — thousands per estimate and per prediction — cheap.
+    /// `None` without any mass.
     pub fn pixelwise(depths_m: &[f32], mass: &[f64]) -> Option<DepthModel> {
         let mut bins: std::collections::BTreeMap<i64, (f64, f64)> = Default::default();
         for (&d, &w) in depths_m.iter().zip(mass) {
@@ -119,7 +160,7 @@ impl DepthModel {
             if !(d > 0.0 && d.is_finite() && w > 0.0) {
                 continue;
             }
-            let key = (d.ln() / 1e-3).floor() as i64;
+            let key = (d.ln() / POOLING_LOG_WIDTH).floor() as i64;
             let bin = bins.entry(key).or_default();
             bin.0 += w;
             bin.1 += w * d;
@@ -202,13 +243,19 @@ impl VisibilityModel {
     pub fn estimate(&self, m_s: f64, noise_floor: f64) -> Estimate {
         let spread = 1.96 * self.relative_sigma;
         let a = m_s / self.contrast_scale;
+        let (a_min, a_max) = (
+            self.depth.attenuation(V_MIN_M),
+            self.depth.attenuation(V_MAX_M),
+        );
         let invert = |x: f64| {
-            if x >= self.depth.attenuation(V_MAX_M) {
+            if x >= a_max {
                 f64::INFINITY
-            } else if x <= self.depth.attenuation(V_MIN_M) {
+            } else if x <= a_min {
                 V_MIN_M
             } else {
-                self.depth.invert(x).unwrap_or(V_MIN_M)
+                self.depth
+                    .invert_between(x, a_min, a_max)
+                    .unwrap_or(V_MIN_M)
             }
         };
         if m_s.is_nan() || m_s <= 0.0 {
@@ -342,7 +389,7 @@ mod tests {
         for m in &models {
             for v in [20.0, 150.0, 1200.0, 8000.0, 40000.0] {
                 let back = m.invert(m.attenuation(v)).unwrap();
-                assert!((back / v - 1.0).abs() < 1e-9, "{}: {v} → {back}", m.name());
+                assert!((back / v - 1.0).abs() < 1e-11, "{}: {v} → {back}", m.name());
             }
             assert!(m.invert(1.0).is_none());
         }
@@ -364,7 +411,10 @@ mod tests {
                 .zip(&mass)
                 .map(|(&d, w)| w / total * (-3.0 * f64::from(d) / v).exp())
                 .sum();
-            assert!((pooled.attenuation(v) / exact - 1.0).abs() < 1e-5, "V {v}");
+            // The bound of `DepthModel::pixelwise`, (0.01 · 3d/V)² / 8, at most 5.2·10⁻⁴ here
+            // (the deepest pixel, 64 km, at the largest V: 3d/V = 6.4).
+            let error = (pooled.attenuation(v) / exact - 1.0).abs();
+            assert!(error < 5.2e-4, "V {v}: {error}");
         }
         assert!(DepthModel::pixelwise(&[f32::NAN], &[1.0]).is_none());
     }
