@@ -29,25 +29,22 @@ deps:
 	$(call install_missing,$(DEB_PACKAGES))
 	@command -v $(CARGO) >/dev/null || { echo "error: cargo not found; install a Rust toolchain with rustup first" >&2; exit 1; }
 
-# The main job on the bundled site, as far as it exists: calibrate the camera from synthetic
-# GPS-tagged target views, check its registration against the true camera, and build the 3D
-# model of its surroundings from the bundled DTM and buildings.
+# The main job on the bundled site: `sitecast run` on fixtures/site-small/site.toml —
+# calibration from GPS-tagged target views, scene, depth, Lambertian map, visibility model,
+# estimates, Table 1 against the series' ground truth, and the HTML report.
 SITECAST := ./target/release/sitecast
 SITE := fixtures/site-small
 demo: deps
 	$(CARGO) build --release --locked
-	$(SITECAST) synth views --camera $(SITE)/camera.json --out $(DEMO_DIR)/views --outliers 3 -q
-	$(SITECAST) calibrate all $(DEMO_DIR)/views/views.json --crs EPSG:2154 \
-	  --out $(DEMO_DIR)/camera.json --report $(DEMO_DIR)/calibration
-	@echo "registration error of the calibrated camera against the true one (pixels):"
-	$(SITECAST) camera compare $(SITE)/camera.json $(DEMO_DIR)/camera.json
-	$(SITECAST) mesh --dtm $(SITE)/dtm.tif --buildings $(SITE)/buildings.gpkg \
-	  --camera $(DEMO_DIR)/camera.json --radius 1900 --max-error 0.5 --out $(DEMO_DIR)/scene
-	$(SITECAST) depth --camera $(DEMO_DIR)/camera.json --scene $(DEMO_DIR)/scene --out $(DEMO_DIR)/depth
-	@echo "demo outputs in $(DEMO_DIR): camera.json, calibration/ (report), scene/ (scene.glb for Blender), depth/ (depth.tif, depth.png, histogram.png)"
+	$(SITECAST) run $(SITE)/site.toml --out $(DEMO_DIR)
+	@echo "Table 1 on the bundled series (mean relative error of V, images per range):"
+	@cat $(DEMO_DIR)/visibility/evaluation/table1.md
 
-# Every test: unit, integration and doc tests of the whole workspace.
+# Every test: unit, integration and doc tests of the whole workspace. The report test opens
+# the page in Debian's Chromium.
+TEST_DEB_PACKAGES := chromium
 test: deps
+	$(call install_missing,$(TEST_DEB_PACKAGES))
 	$(CARGO) test --workspace --locked
 
 # Formatting and lints, as CI runs them.
@@ -56,8 +53,16 @@ lint: deps
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
 
 # Regenerate the committed fixtures (deterministic: the same seed writes the same files).
+# The series is 426×240 PNG (JPEG's blocking biases the contrast descriptor), the target
+# views are of the same camera.
 fixtures: deps
-	$(CARGO) run --release --locked -- synth site --out fixtures/site-small --seed 1 --size small
+	$(CARGO) build --release --locked
+	$(SITECAST) synth site --out $(SITE) --seed 1 --size small
+	rm -rf $(SITE)/series $(SITE)/calibration
+	$(SITECAST) synth series --site $(SITE) --out $(SITE)/series --downscale 3 --days 2 \
+	  --interval-min 30 --fog-images 40 --seed 1 -q
+	$(SITECAST) synth views --camera $(SITE)/series/camera.json --out $(SITE)/calibration \
+	  --outliers 3 --seed 1 -q
 
 # The peers sitecast is measured against (OpenCV, Open3D/Embree, pydelatin), in .peers/.
 PEERS := .peers/bin/python

@@ -45,7 +45,8 @@ pub struct DepthArgs {
     #[arg(long)]
     max_range: Option<f64>,
     /// N × N rays per pixel (1 to 8).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1,
+          value_parser = clap::value_parser!(u32).range(1..=i64::from(MAX_SAMPLES)))]
     samples: u32,
     /// Count only these pixels in the histogram and fit: a one-band image the size of the
     /// camera's (PNG or TIFF, e.g. a Lambertian map), pixels above --mask-threshold.
@@ -155,12 +156,6 @@ pub fn run(args: DepthArgs, ui: &Ui) -> Result<(), Failure> {
 
 /// Rejects out-of-range numbers before anything is read.
 fn check_numbers(args: &DepthArgs) -> Result<(), Failure> {
-    if !(1..=MAX_SAMPLES).contains(&args.samples) {
-        return Err(Failure::usage(format!(
-            "--samples {}: must be 1 to {MAX_SAMPLES} (rays per pixel side)",
-            args.samples
-        )));
-    }
     for (name, value) in [
         ("--max-range", args.max_range),
         ("--bin-width", args.bin_width),

@@ -9,9 +9,13 @@ mod depth;
 mod failure;
 mod mesh;
 mod progress;
+mod report;
+mod run;
+mod survey;
 mod synth;
 mod visibility;
 
+use std::io::IsTerminal;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -22,7 +26,7 @@ use failure::Failure;
 /// its surroundings, depth and Lambertian maps, and visibility estimates.
 #[derive(Parser)]
 #[command(name = "sitecast", version, about, long_about = None, propagate_version = true)]
-struct Cli {
+pub struct Cli {
     /// More detail on stderr (-v: debug, -vv: trace).
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     verbose: u8,
@@ -46,9 +50,13 @@ enum Command {
     Camera(camera::CameraCommand),
     Mesh(mesh::MeshArgs),
     Depth(depth::DepthArgs),
+    Run(run::RunArgs),
+    Survey(survey::SurveyArgs),
     /// Image series: the sun's path, Lambertian confidence maps, visibility models and estimates.
     #[command(subcommand)]
     Visibility(visibility::VisibilityCommand),
+    /// Write the site-survey report of a run folder: one self-contained HTML page.
+    Report(report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -71,8 +79,20 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Camera(command) => camera::run(command),
         Command::Mesh(args) => mesh::run(args, &ui),
         Command::Depth(args) => depth::run(args, &ui),
+        Command::Run(args) => run::run(args, &ui),
+        Command::Survey(args) => survey::run(args, &ui),
         Command::Visibility(command) => visibility::run(command, &ui),
+        Command::Report(args) => report::run(args, &ui),
     }
+}
+
+/// Parses a command line as `main` does (the pipeline checks its steps' commands with it).
+pub fn parse_command_line<I, T>(argv: I) -> Result<Cli, clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    Cli::try_parse_from(argv)
 }
 
 /// The command line as the user typed it, recorded in every result file.
@@ -94,6 +114,7 @@ fn init_logging(verbose: u8, quiet: bool) {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false)
+        .with_ansi(std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none())
         .without_time()
         .init();
 }

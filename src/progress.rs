@@ -43,4 +43,30 @@ impl Ui {
         );
         bar
     }
+
+    /// The pipeline's one display: a spinner with the current step and the count of steps
+    /// done; finished steps are printed above it with `println`.
+    pub fn stages(&self, len: u64) -> ProgressBar {
+        if self.quiet {
+            return ProgressBar::hidden();
+        }
+        let bar = ProgressBar::new(len);
+        bar.set_style(
+            ProgressStyle::with_template("{spinner} [{pos}/{len}] {msg} ({elapsed})")
+                .expect("the stages template is valid"),
+        );
+        bar.enable_steady_tick(Duration::from_millis(120));
+        bar
+    }
+
+    /// A line of progress news above `bar` (on stderr as such when the bar is not drawn),
+    /// nothing when quiet.
+    pub fn note(&self, bar: &ProgressBar, line: String) {
+        if self.quiet {
+        } else if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+    }
 }

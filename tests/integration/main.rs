@@ -6,6 +6,8 @@ mod camera;
 mod depth;
 mod estimation;
 mod mesh;
+mod pipeline;
+mod report;
 mod synth;
 mod util;
 mod visibility;
