@@ -11,10 +11,13 @@
 //! intrinsics scaled by the a-posteriori variance factor χ²/(m − n), i.e. with the corner
 //! noise σ estimated from the residuals.
 //!
-//! Robustness: after each solve the residuals give a robust per-axis noise estimate
-//! σ̂ = 1.4826·MAD (the median absolute residual, zero-centred); whole views whose typical
-//! (median) corner error is a gross outlier (> [`VIEW_RMS_FACTOR`]× the median over the views)
-//! are excluded first, also before the first joint solve, as they bias everything else, then every corner with ‖e‖ > threshold·σ̂; the problem is re-solved from
+//! Robustness: the initialisation fits each view's homography robustly
+//! ([`zhang::robust_homography`]), and the corners it leaves out stay out of the linear
+//! distortion estimate and the first solve. After each solve the residuals give a robust
+//! per-axis noise estimate σ̂ = 1.4826·MAD (the median absolute residual, zero-centred); whole
+//! views whose typical (median) corner error is a gross outlier (> [`VIEW_RMS_FACTOR`]× the
+//! median over the views) are excluded first, also before the first joint solve, as they bias
+//! everything else, then every corner with ‖e‖ > threshold·σ̂; the problem is re-solved from
 //! the previous solution until the exclusions no longer change (at most [`MAX_ROUNDS`]).
 
 use nalgebra::{
@@ -56,6 +59,12 @@ const CORRELATION_WARNING: f64 = 0.99;
 const MAX_RELATIVE_FOCAL_SD: f64 = 0.1;
 /// Boards all within this angle of each other (degrees) are reported as parallel.
 const PARALLEL_BOARDS_DEG: f64 = 10.0;
+/// Views whose homography fits their corners worse than [`VIEW_RMS_FACTOR`]× the median view
+/// are kept out of the closed-form K, but never below this fraction of the image's mean side
+/// ((w + h)/2): the floor stands for the misfit a homography leaves on a distorted board
+/// (noise-free corners), which scales with the image, as does the misfit of mis-ordered
+/// corners it must catch; 3 px for 1920×1080, 0.5 px for 320×180.
+const MIN_FIT_LIMIT_FRACTION: f64 = 2e-3;
 /// Corner residuals below this are never outliers, pixels: no detector is more precise, and
 /// on noise-free data σ̂ is at rounding level, where a threshold·σ̂ test is meaningless.
 const MIN_OUTLIER_PX: f64 = 0.01;
@@ -382,10 +391,25 @@ pub fn calibrate_intrinsics(
             .collect(),
         None => observed.clone(),
     };
+    // A gross corner error would corrupt its view's homography, and through it K, in
+    // proportion to the error over the board's size in the image (so the more, the smaller
+    // the camera's images): the homographies leave out the corners that fit them grossly
+    // worse than the rest, and so does the linear distortion estimate below.
     let mut homographies = vec![None; views.views.len()];
+    let mut init_outliers = vec![vec![]; views.views.len()];
     for (i, v) in views.views.iter().enumerate() {
-        match zhang::homography(&v.id, &object, &init_points[i]) {
-            Ok(hm) => homographies[i] = Some(hm),
+        match zhang::robust_homography(
+            &v.id,
+            &object,
+            &init_points[i],
+            views.target.inner_corners,
+            options.outlier_threshold_sigma,
+            MIN_OUTLIER_PX,
+        ) {
+            Ok((hm, left_out)) => {
+                homographies[i] = Some(hm);
+                init_outliers[i] = left_out;
+            }
             Err(e) => state[i].rejected = Some(format!("homography initialisation failed: {e}")),
         }
     }
@@ -393,7 +417,7 @@ pub fn calibrate_intrinsics(
     // Views whose corners fit no homography (e.g. mis-ordered corners) would corrupt the
     // closed-form K; they still enter the adjustment, where the view test decides.
     let fits: Vec<f64> = homographies.iter().flatten().map(|hm| hm.rms_px).collect();
-    let fit_limit = (VIEW_RMS_FACTOR * median(&fits)).max(3.0);
+    let fit_limit = (VIEW_RMS_FACTOR * median(&fits)).max(MIN_FIT_LIMIT_FRACTION * 0.5 * (w + h));
     let for_k: Vec<_> = homographies
         .iter()
         .flatten()
@@ -437,8 +461,12 @@ pub fn calibrate_intrinsics(
     for (i, s) in state.iter().enumerate() {
         if let Some(v) = s.pose {
             let (r, t) = pose_from_vector(&v);
-            ideal.extend(object.iter().map(|p| r * p.coords + t));
-            seen.extend_from_slice(&observed[i]);
+            for (c, p) in object.iter().enumerate() {
+                if init_outliers[i].binary_search(&c).is_err() {
+                    ideal.push(r * p.coords + t);
+                    seen.push(observed[i][c]);
+                }
+            }
         }
     }
     let [k1, k2] = zhang::radial_distortion(&k, &ideal, &seen);
@@ -471,6 +499,17 @@ pub fn calibrate_intrinsics(
     };
     let settings = Settings::default();
     let mut iterations = 0;
+    // The corners the homographies left out stay out of the first solve, so that they cannot
+    // drag their views' poses and inflate every other error of those views; the corner test
+    // after each solve judges them again, with the rest. A view whose homography fits badly
+    // even so (e.g. mis-ordered corners) keeps them all: what was left out means nothing there.
+    if options.reject_outliers {
+        for ((s, left_out), hm) in state.iter_mut().zip(init_outliers).zip(&homographies) {
+            if hm.is_some_and(|hm| hm.rms_px <= fit_limit) {
+                s.outliers = left_out;
+            }
+        }
+    }
 
     // Pre-screen: fit each pose alone with the initial intrinsics and drop views that are
     // gross outliers already (e.g. mis-ordered corners), which would otherwise drag the

@@ -6,7 +6,9 @@
 //!    translated to their centroid and scaled to a mean distance of √2 (§4.4.4, without which
 //!    the DLT's 9×9 system is badly conditioned by pixel coordinates of ~10³), each
 //!    correspondence gives two rows of A h = 0 (eq. 4.3), h is the right singular vector of
-//!    the smallest singular value, and the normalisation is undone.
+//!    the smallest singular value, and the normalisation is undone. [`robust_homography`]
+//!    starts it from the least median of squares over sub-grids of the board and leaves out
+//!    the corners with gross errors.
 //! 2. **K from the image of the absolute conic** (Zhang §3.1, eqs. 3–9, Appendix B): with
 //!    B = K⁻ᵀK⁻¹ each homography H = [h1 h2 h3] gives h1ᵀBh2 = 0 and h1ᵀBh1 = h2ᵀBh2, i.e.
 //!    the rows v12ᵀ and (v11 − v22)ᵀ of V b = 0 (eq. 8–9), solved by SVD. Zero skew is
@@ -25,12 +27,14 @@
 //! The homographies come from distorted corners, so this initialisation is approximate;
 //! [`crate::intrinsics`] refines everything jointly.
 
-use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Point2, Point3, Rotation3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Point2, Point3, Rotation3, Vector2, Vector3};
 
 use crate::error::CalibError;
 
 /// Ratio of singular values below which a linear system is treated as rank deficient.
 const RANK_TOLERANCE: f64 = 1e-9;
+/// 1/Φ⁻¹(3/4): turns a median absolute deviation into a Gaussian standard deviation.
+const MAD_TO_SIGMA: f64 = 1.4826;
 
 /// A homography x_image ~ H (X, Y, 1) from the board plane (metres) to pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,6 +171,116 @@ pub fn homography(
         matrix,
         rms_px: (sq / plane.len() as f64).sqrt(),
     })
+}
+
+/// The homography of a view whose corners may include gross errors (a mis-detected corner),
+/// and the corners left out of it, in increasing order. `board` is a grid of
+/// `inner_corners = [cols, rows]` corners, row by row (as [`crate::views::Target`] lists them).
+///
+/// A plain DLT is pulled by every corner alike, and what a gross error does to it depends on
+/// its size *relative to the board's image*: the same 20 px error that tilts the homography of
+/// a 70 px board a little makes that of a 15 px board meaningless (its algebraic fit can then
+/// be worse for many good corners than for the bad one), and the view's RMS says nothing about
+/// which. So the fit starts from the least median of squares over the whole board and its
+/// half-size sub-grids (every position; with up to three gross errors one of the four
+/// disjoint quadrants is clean), the corners within `threshold_sigma` robust σ of it (σ̂ =
+/// 1.4826·median of the error components, zero-centred, never below `floor_px`) are refitted,
+/// and that is repeated until they no longer change; at most a quarter of the corners are left
+/// out, the worst ones. The test is relative to the view's own residuals (noise and the
+/// distortion a homography cannot model), so it does not depend on the image's pixel scale. A
+/// corner left out here is only kept out of the initialisation; the adjustment judges it
+/// again.
+///
+/// # Errors
+/// As [`homography`] for the whole board.
+pub fn robust_homography(
+    view: &str,
+    board: &[Point3<f64>],
+    image: &[Point2<f64>],
+    inner_corners: [usize; 2],
+    threshold_sigma: f64,
+    floor_px: f64,
+) -> Result<(Homography, Vec<usize>), CalibError> {
+    let fit = |used: &[usize]| {
+        let b: Vec<Point3<f64>> = used.iter().map(|&i| board[i]).collect();
+        let m: Vec<Point2<f64>> = used.iter().map(|&i| image[i]).collect();
+        homography(view, &b, &m)
+    };
+    let errors = |hm: &Matrix3<f64>| -> Vec<Vector2<f64>> {
+        board
+            .iter()
+            .zip(image)
+            .map(|(p, q)| q - apply(hm, &Point2::new(p.x, p.y)))
+            .collect()
+    };
+    let median_of = |mut v: Vec<f64>| {
+        let mid = v.len() / 2;
+        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    let all: Vec<usize> = (0..board.len()).collect();
+    let mut hm = fit(&all)?;
+    // Least median of squared transfer errors over the candidate subsets.
+    let [cols, rows] = inner_corners;
+    if cols * rows == board.len() {
+        let half = |n: usize| n.div_ceil(2).max(2).min(n);
+        let (lc, lr) = (half(cols), half(rows));
+        let score =
+            |m: &Matrix3<f64>| median_of(errors(m).iter().map(|e| e.norm_squared()).collect());
+        let mut best = score(&hm.matrix);
+        for r0 in 0..=rows - lr {
+            for c0 in 0..=cols - lc {
+                let subset: Vec<usize> = (r0..r0 + lr)
+                    .flat_map(|r| (c0..c0 + lc).map(move |c| r * cols + c))
+                    .collect();
+                if let Ok(candidate) = fit(&subset) {
+                    let s = score(&candidate.matrix);
+                    if s < best {
+                        best = s;
+                        hm = candidate;
+                    }
+                }
+            }
+        }
+    }
+    // Refit to the corners that agree with it until they no longer change (the start may be
+    // a sub-grid's fit: it is refitted at least once).
+    let max_left_out = board.len() / 4;
+    let mut used: Option<Vec<usize>> = None;
+    for _ in 0..board.len() {
+        let e = errors(&hm.matrix);
+        let sigma =
+            MAD_TO_SIGMA * median_of(e.iter().flat_map(|e| [e.x.abs(), e.y.abs()]).collect());
+        let limit = (threshold_sigma * sigma).max(floor_px);
+        let mut order = all.clone();
+        order.sort_by(|&a, &b| e[b].norm_squared().total_cmp(&e[a].norm_squared()));
+        let left_out: Vec<usize> = order
+            .into_iter()
+            .take(max_left_out)
+            .take_while(|&i| e[i].norm() > limit)
+            .collect();
+        let next: Vec<usize> = all
+            .iter()
+            .copied()
+            .filter(|i| !left_out.contains(i))
+            .collect();
+        if used.as_ref() == Some(&next) {
+            break;
+        }
+        // A subset the DLT cannot use (too few or collinear corners) ends the refinement.
+        let Ok(refit) = fit(&next) else { break };
+        used = Some(next);
+        hm = refit;
+    }
+    let used = match used {
+        Some(used) => used,
+        // Not even one refit: the whole board's plain fit.
+        None => {
+            hm = fit(&all)?;
+            all.clone()
+        }
+    };
+    let left_out: Vec<usize> = all.into_iter().filter(|i| !used.contains(i)).collect();
+    Ok((hm, left_out))
 }
 
 /// What the closed-form K may assume.
@@ -453,6 +567,40 @@ mod tests {
             err.to_string().contains("v7") && err.to_string().contains("collinear"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_gross_corner_on_a_small_board_is_left_out_of_its_homography() {
+        // A 320×180 camera and a board 20 m away: the board is ≈ 15 px wide, and one corner
+        // is 28 px off, about twice the board (a plain DLT is then meaningless).
+        let k = Matrix3::new(277.0, 0.0, 160.0, 0.0, 277.0, 89.0, 0.0, 0.0, 1.0);
+        for (r, t) in poses() {
+            let t = Vector3::new(t.x, t.y, 20.0);
+            let exact = pixels(&k, &r, &t);
+            let (clean, left_out) =
+                robust_homography("v", &board(), &exact, [8, 6], 5.0, 0.01).unwrap();
+            assert!(left_out.is_empty() && clean.rms_px < 1e-9, "{left_out:?}");
+            for bad in [0, 27, 47] {
+                let mut image = exact.clone();
+                image[bad] += Vector2::new(-0.3, 27.9);
+                let plain = homography("v", &board(), &image).unwrap();
+                let (hm, left_out) =
+                    robust_homography("v", &board(), &image, [8, 6], 5.0, 0.01).unwrap();
+                let angle = extrinsics(&k, &plain.matrix)
+                    .map_or(180.0, |(r2, _)| r2.angle_to(&r).to_degrees());
+                // The plain DLT's board pose is not even roughly right.
+                assert!(
+                    angle > 30.0,
+                    "plain DLT: RMS {} px, pose off by {angle}°",
+                    plain.rms_px
+                );
+                assert_eq!(left_out, vec![bad]);
+                assert!(hm.rms_px < 1e-9, "{}", hm.rms_px);
+                let (r2, t2) = extrinsics(&k, &hm.matrix).unwrap();
+                assert!((r2.matrix() - r.matrix()).amax() < 1e-8);
+                assert!((t2 - t).amax() < 1e-6);
+            }
+        }
     }
 
     #[test]

@@ -4,11 +4,14 @@
 //! Figures are printed (`cargo test -p sitecast-calib --test georef -- --nocapture`) so that
 //! they can be quoted.
 
+use std::path::PathBuf;
+
 use sitecast_calib::georef::{georeference, GeorefOptions, GeorefResult, HeightReference};
 use sitecast_calib::intrinsics::{calibrate_intrinsics, IntrinsicsOptions};
+use sitecast_calib::projection::{intrinsic_vector, INTRINSIC_NAMES};
 use sitecast_calib::registration::{registration_error, RegistrationStats};
 use sitecast_calib::views::{GpsPosition, ViewsFile};
-use sitecast_camera::CameraFile;
+use sitecast_camera::{CameraFile, CameraModel};
 use sitecast_synth::{field_camera, generate_views, GpsFrame, SyntheticViews, ViewsSpec};
 
 const DISTANCES_M: [f64; 3] = [50.0, 500.0, 5000.0];
@@ -229,6 +232,163 @@ fn ellipsoidal_heights_with_a_geoid_offset_recover_orthometric_z() {
         .as_deref()
         .unwrap()
         .contains("ellipsoidal"));
+}
+
+/// The fixture camera (1280×720) as `sitecast synth series --downscale n` writes it: the
+/// image size and fx, fy divided by n, `c' = (c + 0.5)/n − 0.5`, the distortion and the pose
+/// unchanged.
+fn downscaled_fixture_camera(n: u32) -> CameraFile {
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/site-small/camera.json");
+    let full = CameraFile::read(&path).unwrap();
+    let m = &full.model;
+    let [w, h] = m.image_size();
+    let s = f64::from(n);
+    let model = CameraModel::new(
+        [w / n, h / n],
+        m.fx() / s,
+        m.fy() / s,
+        (m.cx() + 0.5) / s - 0.5,
+        (m.cy() + 0.5) / s - 0.5,
+        m.skew() / s,
+        *m.distortion(),
+    )
+    .unwrap();
+    CameraFile { model, ..full }
+}
+
+/// `calibrate all` (intrinsics with outlier rejection, then the joint georeferenced
+/// adjustment with GPS outliers rejected) on the protocol's 35 views of the fixture camera
+/// downscaled to 640×360 and 320×180, with 3 gross corner outliers (5–30 px, as `synth views
+/// --outliers 3` draws them: the same pixels on a board 2 or 4 times smaller in the image). A
+/// gross corner used to corrupt its view's homography in proportion to its size over the
+/// board's, and with it the closed-form start: the 640×360 calibration went to fx 712 and
+/// k1 1.14, the 320×180 one failed ("B is not positive definite"). Seed 3 at 320×180 has a
+/// 28 px error on a 14 px wide board, which even a greedy worst-corner pruning of the DLT
+/// misses.
+#[test]
+fn small_camera_calibrates() {
+    // (downscale, corner noise σ in px, seed); 0.05 px at 320×180 is 0.2 px at full size.
+    for (n, noise_px, seed) in [
+        (2, 0.2, 1),
+        (2, 0.2, 2),
+        (4, 0.2, 1),
+        (4, 0.2, 2),
+        (4, 0.2, 3),
+        (4, 0.05, 1),
+    ] {
+        let camera = downscaled_fixture_camera(n);
+        let [w, h] = camera.model.image_size();
+        let label = format!("{w}×{h}, {noise_px} px noise, seed {seed}");
+        let set = generate_views(
+            &camera,
+            &ViewsSpec {
+                noise_px,
+                outliers: 3,
+                seed,
+                ..ViewsSpec::default()
+            },
+        )
+        .unwrap();
+        let intrinsics = calibrate_intrinsics(&set.views, &IntrinsicsOptions::default())
+            .unwrap_or_else(|e| panic!("{label}: {e}"));
+        assert!(
+            intrinsics.warnings.is_empty(),
+            "{label}: {:?}",
+            intrinsics.warnings
+        );
+        assert!(
+            intrinsics.per_view.iter().all(|v| v.rejected.is_none()),
+            "{label}"
+        );
+        let mut rejected: Vec<(usize, usize)> = intrinsics
+            .rejected_corners
+            .iter()
+            .map(|&(v, c, _)| (v, c))
+            .collect();
+        rejected.sort_unstable();
+        let outliers: Vec<(usize, usize)> =
+            set.truth.outliers.iter().map(|&(v, c, _)| (v, c)).collect();
+        assert_eq!(rejected, outliers, "{label}: rejected corners");
+        // 2·1680 residuals, 9 + 6·35 parameters: E[RMS] = σ·√((3354 − 219)/1677) ≈ 1.367 σ.
+        let corners: usize = intrinsics.per_view.iter().map(|v| v.used_corners).sum();
+        let expected = noise_px * ((2 * corners - 219) as f64 / corners as f64).sqrt();
+        assert!(
+            (intrinsics.rms_px / expected - 1.0).abs() < 0.05,
+            "{label}: RMS {} px, expected {expected} px",
+            intrinsics.rms_px
+        );
+
+        let georef = georeference(
+            &set.views,
+            &intrinsics,
+            &GeorefOptions {
+                reject_gps_outliers: true,
+                ..GeorefOptions::new("EPSG:2154")
+            },
+        )
+        .unwrap_or_else(|e| panic!("{label}: {e}"));
+        let flagged: Vec<&str> = georef
+            .antenna_residuals_m
+            .iter()
+            .filter(|a| a.3)
+            .map(|a| a.0.as_str())
+            .collect();
+        assert!(flagged.is_empty(), "{label}: GPS outliers {flagged:?}");
+
+        // Every intrinsic within 4 of its reported σ, in both steps (a 4σ miss has
+        // probability 6e-5 per parameter for a correct σ).
+        let truth = intrinsic_vector(&camera.model);
+        for (step, model, sd) in [
+            (
+                "intrinsics",
+                &intrinsics.model,
+                intrinsics.std_dev.to_array(),
+            ),
+            ("joint", &georef.camera.model, georef.intrinsic_std),
+        ] {
+            let est = intrinsic_vector(model);
+            for i in 0..INTRINSIC_NAMES.len() {
+                let z = (est[i] - truth[i]) / sd[i];
+                assert!(
+                    z.abs() < 4.0,
+                    "{label}, {step}: {} = {} ± {}, true {} ({z:+.1} σ)",
+                    INTRINSIC_NAMES[i],
+                    est[i],
+                    sd[i],
+                    truth[i]
+                );
+            }
+        }
+        let m = &georef.camera.model;
+        eprintln!(
+            "{label}: RMS {:.3} px, fx {:.2} ± {:.2} (true {:.2}), fy {:.2} ± {:.2} (true {:.2}), \
+             k1 {:.4} ± {:.4} (true {:.4})",
+            georef.rms_px,
+            m.fx(),
+            georef.intrinsic_std[0],
+            camera.model.fx(),
+            m.fy(),
+            georef.intrinsic_std[1],
+            camera.model.fy(),
+            m.distortion().k1,
+            georef.intrinsic_std[4],
+            camera.model.distortion().k1,
+        );
+        assert!(centre_error(&camera, &georef.camera) < 0.05, "{label}");
+        // The bound of the 1280×720 end-to-end test (3 px RMS), scaled with the image; the
+        // largest error at most twice that.
+        let limit = 3.0 * f64::from(w) / 1280.0;
+        for s in figures(&label, &camera, &georef.camera) {
+            assert!(
+                s.rms_px < limit && s.max_px < 2.0 * limit,
+                "{label}: registration {} / {} px at {} m",
+                s.rms_px,
+                s.max_px,
+                s.distance_m
+            );
+        }
+    }
 }
 
 fn intrinsic_options() -> IntrinsicsOptions {
