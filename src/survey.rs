@@ -173,28 +173,14 @@ impl Assumptions {
     }
 }
 
-/// The median `noise_floor` of the run's estimates (0 without them).
+/// The median `noise_floor` of the run's estimates (0 without them), read as the report
+/// reads them, so the survey and the report's prediction assume the same floor.
 fn median_noise_floor(estimates: &Path) -> Result<f64, Failure> {
     let Ok(text) = std::fs::read_to_string(estimates) else {
         return Ok(0.0);
     };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let Some(column) = header.iter().position(|h| *h == "noise_floor") else {
-        return Err(Failure::usage(format!(
-            "estimates '{}': no noise_floor column",
-            estimates.display()
-        )));
-    };
-    let mut floors: Vec<f64> = lines
-        .filter_map(|l| l.split(',').nth(column)?.parse::<f64>().ok())
-        .filter(|f| f.is_finite())
-        .collect();
-    if floors.is_empty() {
-        return Ok(0.0);
-    }
-    floors.sort_by(f64::total_cmp);
-    Ok(floors[floors.len() / 2])
+    let parsed = sitecast_report::parse_estimates(&text, estimates).map_err(Failure::bad_input)?;
+    Ok(parsed.median_noise_floor())
 }
 
 /// The depth step for one candidate camera, as its own command.

@@ -8,6 +8,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
+use sitecast_report::layout;
 use sitecast_visibility::series::split_csv_line;
 use toml::Spanned;
 
@@ -222,44 +223,48 @@ fn shell_quote(word: &str) -> String {
     }
 }
 
-/// The run folder's layout.
+/// The run folder's layout: the paths the report reads ([`sitecast_report::layout`]), and the
+/// few only the pipeline writes.
 pub struct Layout {
     pub root: PathBuf,
 }
 
 impl Layout {
+    fn at(&self, relative: &str) -> PathBuf {
+        self.root.join(relative)
+    }
     pub fn views(&self) -> PathBuf {
-        self.root.join("calibration/views.json")
+        self.at("calibration/views.json")
     }
     pub fn camera(&self) -> PathBuf {
-        self.root.join("calibration/camera.json")
+        self.at(layout::CAMERA_JSON)
     }
     pub fn calibration_report(&self) -> PathBuf {
-        self.root.join("calibration/report")
+        self.at(layout::CALIBRATION_REPORT)
     }
     pub fn scene(&self) -> PathBuf {
-        self.root.join("scene")
+        self.at("scene")
     }
     pub fn depth(&self) -> PathBuf {
-        self.root.join("depth")
+        self.at(layout::DEPTH)
     }
     pub fn lambertian_dir(&self) -> PathBuf {
-        self.root.join("lambertian")
+        self.at(layout::LAMBERTIAN)
     }
     pub fn lambertian(&self) -> PathBuf {
-        self.root.join("lambertian/lambertian.tif")
+        self.lambertian_dir().join("lambertian.tif")
     }
     pub fn model(&self) -> PathBuf {
-        self.root.join("visibility/model.json")
+        self.at(layout::MODEL_JSON)
     }
     pub fn estimates(&self) -> PathBuf {
-        self.root.join("visibility/estimates.csv")
+        self.at(layout::ESTIMATES_CSV)
     }
     pub fn evaluation(&self) -> PathBuf {
-        self.root.join("visibility/evaluation")
+        self.at(layout::EVALUATION)
     }
     pub fn report(&self) -> PathBuf {
-        self.root.join("report.html")
+        self.at(layout::REPORT_HTML)
     }
 }
 

@@ -60,6 +60,7 @@ use std::time::Instant;
 
 pub use error::ReportError;
 pub use inputs::layout;
+pub use tables::{parse_estimates, Estimates};
 
 use run::Run;
 use sections::Section;
