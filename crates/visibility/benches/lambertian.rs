@@ -8,12 +8,14 @@
 //! `SITECAST_LAMBERTIAN_IMAGES` (default 100) sets the longer series; the shorter one is a
 //! fifth of it (`SITECAST_LAMBERTIAN_IMAGES=500` compares 100 with 500 images, as issue 6
 //! asks). The images — procedural texture × a daily light curve × a per-image gain, plus
-//! noise so that PNG compression is realistic (≈ 2 MB each) — are written once into
+//! noise so that PNG compression is realistic (≈ 1 MB each) — are written once into
 //! `$TMPDIR/sitecast_lambertian_bench_<N>/` and reused by later runs. Two profiles are
 //! timed: `sinusoid` (one value per image) and `any-orientation` (the largest per-pixel
 //! state), both with the median normalisation and the unnormalised comparison, as the
 //! command runs by default (`SITECAST_LAMBERTIAN_BATCH` overrides the images folded in per
-//! pass over the sums, default ≈ 64 MB of images). Criterion then times the map over 20
+//! pass over the sums, default ≈ 64 MB of images). Before them, the folding alone (decoded
+//! images into the sums, no decoding) is timed, its CPU time per image given as a share of
+//! decoding's: what the map adds to decoding, at most. Criterion then times the map over 20
 //! images.
 
 use std::hint::black_box;
@@ -149,15 +151,83 @@ fn decode_rate(dir: &Path, index: &SeriesIndex, n: usize) -> (f64, f64) {
     )
 }
 
+/// `SITECAST_LAMBERTIAN_BATCH`: images folded in per pass over the sums (0 or unset: the
+/// map's default, 16 images of 1920 × 1080).
+fn batch_override() -> usize {
+    std::env::var("SITECAST_LAMBERTIAN_BATCH")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0)
+}
+
+/// Folding decoded images into the sums alone, without decoding: batches of `u16` images
+/// (as `lambertian_map` holds them), two modes (normalised and raw), after one batch of
+/// warm-up (first touch of the sums); CPU time per image against decoding's
+/// (`decode_cpu_s` per image).
+fn fold_only(decode_cpu_s: f64) {
+    use sitecast_visibility::lambertian::{ImageSample, ScalarPearson, SinusoidFit};
+    let batch = match batch_override() {
+        0 => 16,
+        b => b,
+    };
+    let pixels = (W * H) as usize;
+    let images: Vec<Vec<u16>> = (0..batch)
+        .map(|i| {
+            (0..pixels)
+                .map(|p| ((p * 7 + i * 13) % 65521) as u16)
+                .collect()
+        })
+        .collect();
+    let items: Vec<(ImageSample<u16>, f64)> = images
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            (
+                ImageSample {
+                    values: v,
+                    scales: &[1.3, 1.0],
+                },
+                i as f64,
+            )
+        })
+        .collect();
+    let rounds = 3;
+    // (images/s, CPU seconds per image)
+    let time = |fold: &mut dyn FnMut()| {
+        fold();
+        let cpu = cpu_seconds();
+        let start = Instant::now();
+        for _ in 0..rounds {
+            fold();
+        }
+        let images = (rounds * batch) as f64;
+        (
+            images / start.elapsed().as_secs_f64(),
+            (cpu_seconds() - cpu) / images,
+        )
+    };
+    let mut scalar = ScalarPearson::new(pixels, 2);
+    let (scalar_rate, scalar_cpu) = time(&mut || scalar.push_batch(&items));
+    let mut fit = SinusoidFit::new(pixels, 2);
+    let (fit_rate, fit_cpu) = time(&mut || fit.push_batch(&items));
+    black_box((scalar.r(0), fit.count()));
+    println!(
+        "lambertian fold-only (no decoding; batches of {batch}, 2 modes: normalised and raw): \
+         sinusoid {scalar_rate:.1} images/s, {:.2} ms CPU per image ({:.0} % of decoding's); \
+         any-orientation {fit_rate:.1} images/s, {:.2} ms CPU per image ({:.0} % of decoding's)",
+        1e3 * scalar_cpu,
+        100.0 * scalar_cpu / decode_cpu_s,
+        1e3 * fit_cpu,
+        100.0 * fit_cpu / decode_cpu_s,
+    );
+}
+
 fn options(profile: Profile) -> LambertianOptions {
     let mut o = LambertianOptions::new(profile);
     o.site = Some(Site::new(48.77, 2.01, 168.0).unwrap());
     o.normalisation = Normalisation::Median;
     o.min_sun_elevation_deg = -90.0;
-    o.batch_size = std::env::var("SITECAST_LAMBERTIAN_BATCH")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
+    o.batch_size = batch_override();
     o
 }
 
@@ -226,49 +296,7 @@ fn lambertian(c: &mut Criterion) {
         "lambertian decode-only (baseline): {decode:.1} images/s, {:.1} ms CPU per image ({W}×{H} 8-bit grey PNG, {threads} threads)",
         1e3 * decode_cpu
     );
-    // The sums alone: folding decoded images in, no decoding.
-    {
-        use sitecast_visibility::lambertian::{ImageSample, ScalarPearson, SinusoidFit};
-        // As lambertian_map holds them: u16, 16 images (≈ 64 MB) per pass over the sums.
-        let batch = 16;
-        let images: Vec<Vec<u16>> = (0..batch)
-            .map(|i| {
-                (0..(W * H) as usize)
-                    .map(|p| ((p * 7 + i * 13) % 65521) as u16)
-                    .collect()
-            })
-            .collect();
-        let rounds = 3;
-        let mut scalar = ScalarPearson::new((W * H) as usize, 2);
-        let items: Vec<(ImageSample<u16>, f64)> = images
-            .iter()
-            .enumerate()
-            .map(|(i, v)| {
-                (
-                    ImageSample {
-                        values: v,
-                        scales: &[1.3, 1.0],
-                    },
-                    i as f64,
-                )
-            })
-            .collect();
-        let start = Instant::now();
-        for _ in 0..rounds {
-            scalar.push_batch(&items);
-        }
-        let scalar_rate = (rounds * batch) as f64 / start.elapsed().as_secs_f64();
-        let mut fit = SinusoidFit::new((W * H) as usize, 2);
-        let start = Instant::now();
-        for _ in 0..rounds {
-            fit.push_batch(&items);
-        }
-        let fit_rate = (rounds * batch) as f64 / start.elapsed().as_secs_f64();
-        black_box((scalar.r(0), fit.count()));
-        println!(
-            "lambertian fold-only (no decoding): sinusoid {scalar_rate:.1} images/s, any-orientation {fit_rate:.1} images/s (2 modes: normalised and raw)"
-        );
-    }
+    fold_only(decode_cpu);
     for name in ["sinusoid", "any-orientation"] {
         let profile = profile_named(name);
         for count in [n / 5, n] {

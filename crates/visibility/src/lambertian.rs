@@ -3,12 +3,16 @@
 //! profile, computed in one streaming pass over the images.
 //!
 //! # Streaming
-//! Images are decoded a few at a time (in parallel with rayon) and folded into per-pixel
-//! running sums in `f64` — Σd, Σd², Σd·e (and Σe, Σe² or Σd·cos φt, Σd·sin φt where the
-//! profile needs them) with `d = x − K` shifted by the pixel's first value K and `e = y − y₀`
-//! by the profile's first value, so 8-bit grey levels around 200 lose no precision to
-//! cancellation. Memory is a few tens of bytes per pixel whatever the number of images
-//! ([`ScalarPearson`], [`NormalsPearson`], [`SinusoidFit`]).
+//! Images are decoded a batch at a time (in parallel with rayon, overlapping the folding of
+//! the previous batch) and folded into per-pixel running sums in `f64` — Σd, Σd², Σd·e
+//! (and Σe, Σe² or Σd·cos φt, Σd·sin φt where the profile needs them) with `d = x − K`
+//! shifted by the pixel's first value K and `e = y − y₀` by the profile's first value, so
+//! 8-bit grey levels around 200 lose no precision to cancellation. The sums are laid out in
+//! tiles of a few pixels, and a batch is folded in tile by tile with the tile's sums held in
+//! registers while the batch's images go by (AVX2 with fused multiply-adds when the CPU has
+//! them), so they are read and written once per batch rather than once per image. Memory is
+//! a few tens of bytes per pixel plus about two batches of images, whatever the number of
+//! images ([`ScalarPearson`], [`NormalsPearson`], [`SinusoidFit`]).
 //!
 //! # Profiles ([`Profile`])
 //! - `luminance`: the index's `luminance_cd_m2` column — the luminance-meter method the
@@ -545,92 +549,382 @@ pub struct ImageSample<'a, T: Sample = f32> {
     pub scales: &'a [f64],
 }
 
-/// Pixels per parallel work item (and per block of the sums' layout).
-const CHUNK: usize = 2048;
+/// Pixels per tile of the sums: one AVX2 register of `f64` per sum (two SSE2 ones).
+const LANES: usize = 4;
+/// Tiles per parallel work item (4096 pixels).
+const TASK_TILES: usize = 1024;
+/// The most sums a pixel has ([`PixelSums`]): x₀, 2 modes × (Σd, Σd², 2 channel sums), Σc,
+/// Σc².
+const MAX_FIELDS: usize = 1 + 2 * 4 + 2;
 
 /// r from shifted sums; NaN when either series is constant.
-fn pearson_from_sums(n: f64, sx: f64, sxx: f64, sxy: f64, sy: f64, syy: f64) -> f32 {
+fn pearson_from_sums(n: f64, sx: f64, sxx: f64, sxy: f64, sy: f64, syy: f64) -> f64 {
     let vx = sxx - sx * sx / n;
     let vy = syy - sy * sy / n;
     if !(vx > 0.0 && vy > 0.0) || n < 3.0 {
-        return f32::NAN;
+        return f64::NAN;
     }
     let r = (sxy - sx * sy / n) / (vx.sqrt() * vy.sqrt());
     if r.is_finite() {
-        r.clamp(-1.0, 1.0) as f32
+        r.clamp(-1.0, 1.0)
     } else {
-        f32::NAN
+        f64::NAN
     }
 }
 
-/// Per-pixel `f64` sums in blocks of [`CHUNK`] pixels, each block holding its `fields` sums
-/// as contiguous runs (structure of arrays: `field f` of pixel `i` of the block at
-/// `f · CHUNK + i`), so the accumulation loops run over contiguous memory, vectorise, and
-/// stay in cache while a batch of images is folded in.
-#[derive(Debug, Clone)]
-struct BlockSums {
-    pixels: usize,
-    fields: usize,
-    data: Vec<f64>,
+/// `a × b + c`, fused (rounded once) when `FUSED` — for instruction sets with FMA, where it
+/// is one instruction; without, `mul_add` would be a slow library call.
+#[inline(always)]
+fn mul_add<const FUSED: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FUSED {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
 }
 
-impl BlockSums {
-    fn new(pixels: usize, fields: usize) -> Self {
+/// What a profile multiplies a pixel's shifted value `d` by in the pixel's sums, image by
+/// image — `J` channels: the expected value `e` of a profile shared by all pixels, `cos φt`
+/// and `sin φt` for the sinusoid fit, each pixel's own expected value for `normals` —
+/// computed for a tile of [`LANES`] pixels at a time.
+trait Channels<const J: usize>: Sync {
+    /// What the channels depend on in one image.
+    type Image: Sync;
+    /// What they depend on in one tile of pixels (loaded once per batch of images).
+    type Tile;
+    /// Whether the channels differ from pixel to pixel: the sums then hold each pixel's Σc
+    /// and Σc² of channel 0 too (a shared profile keeps its own, once).
+    const PER_PIXEL: bool;
+    /// The tile of pixels `p0 .. p0 + LANES`; lanes past the last pixel are padding.
+    fn tile(&self, p0: usize) -> Self::Tile;
+    /// The channels of a tile in one image.
+    fn channels(&self, tile: &Self::Tile, image: &Self::Image) -> [[f64; LANES]; J];
+}
+
+/// A profile shared by all pixels: its value `e` (shifted, `y − y₀`) in each image.
+struct SharedProfile;
+
+impl Channels<1> for SharedProfile {
+    type Image = f64;
+    type Tile = ();
+    const PER_PIXEL: bool = false;
+    #[inline(always)]
+    fn tile(&self, _: usize) {}
+    #[inline(always)]
+    fn channels(&self, (): &(), e: &f64) -> [[f64; LANES]; 1] {
+        [[*e; LANES]]
+    }
+}
+
+/// The sinusoid basis of eq. 25: `(cos φt, sin φt)` in each image.
+struct SinusoidBasis;
+
+impl Channels<2> for SinusoidBasis {
+    type Image = (f64, f64);
+    type Tile = ();
+    const PER_PIXEL: bool = false;
+    #[inline(always)]
+    fn tile(&self, _: usize) {}
+    #[inline(always)]
+    fn channels(&self, (): &(), &(cos, sin): &(f64, f64)) -> [[f64; LANES]; 2] {
+        [[cos; LANES], [sin; LANES]]
+    }
+}
+
+/// Each pixel's eq. 19/20 profile from its normal: the sun's direction and the daylight
+/// level in each image ([`NormalsPearson::push_batch`]).
+struct NormalProfiles<'a> {
+    normals: &'a [[f32; 3]],
+    model: IlluminationModel,
+}
+
+impl Channels<1> for NormalProfiles<'_> {
+    type Image = ([f64; 3], f64);
+    /// The tile's normals, component by component (NaN for padding).
+    type Tile = [[f64; LANES]; 3];
+    const PER_PIXEL: bool = true;
+    #[inline(always)]
+    fn tile(&self, p0: usize) -> Self::Tile {
+        let normal = |i: usize| self.normals.get(p0 + i).copied().unwrap_or([f32::NAN; 3]);
+        std::array::from_fn(|c| std::array::from_fn(|i| f64::from(normal(i)[c])))
+    }
+    #[inline(always)]
+    fn channels(&self, n: &Self::Tile, (sun, level): &([f64; 3], f64)) -> [[f64; LANES]; 1] {
+        [std::array::from_fn(|i| {
+            let dot = n[0][i] * sun[0] + n[1][i] * sun[1] + n[2][i] * sun[2];
+            level * NormalsPearson::expected(&self.model, dot)
+        })]
+    }
+}
+
+/// The per-pixel `f64` sums of an accumulator, and the one path folding images into them.
+///
+/// Per pixel, for `modes` (1 or 2) scalings of the images (`value × scale`) and `J`
+/// channels c per image ([`Channels`]): the pixel's first value x₀ (unscaled); then per
+/// mode Σd, Σd² and Σd·c for each channel, with `d = value × scale − x₀ × scale₀` shifted by
+/// the mode's first value, so 8-bit grey levels around 200 lose no precision to
+/// cancellation; then, for a profile that differs per pixel, Σc and Σc².
+///
+/// Layout: tiles of [`LANES`] pixels, each tile's sums one field after the other (field f
+/// of lane i of tile t at `(t · fields + f) · LANES + i`). A batch of images is folded in
+/// tile by tile, the tile's sums held in registers while the batch's images go by: the sums
+/// (50–90 bytes per pixel) are read and written once per batch instead of once per image,
+/// and what is left per pixel and image is the arithmetic — per mode, one multiply-add for
+/// d and one per sum.
+#[derive(Debug, Clone)]
+struct PixelSums {
+    pixels: usize,
+    modes: usize,
+    /// J, the channels per image.
+    channels: usize,
+    fields: usize,
+    data: Vec<f64>,
+    /// Each mode's scale in the first image: the shifts are x₀ times these.
+    first_scales: [f64; 2],
+    /// Images folded in.
+    n: usize,
+}
+
+impl PixelSums {
+    /// Zero sums for `pixels` pixels.
+    ///
+    /// # Panics
+    /// Unless `modes` is 1 or 2.
+    fn new(pixels: usize, modes: usize, channels: usize, per_pixel: bool) -> Self {
+        assert!((1..=2).contains(&modes), "1 or 2 modes, not {modes}");
+        let fields = 1 + modes * (2 + channels) + if per_pixel { 2 } else { 0 };
+        assert!(fields <= MAX_FIELDS);
         Self {
             pixels,
+            modes,
+            channels,
             fields,
-            data: vec![0.0; pixels.div_ceil(CHUNK) * fields * CHUNK],
+            data: vec![0.0; pixels.div_ceil(LANES) * fields * LANES],
+            first_scales: [0.0; 2],
+            n: 0,
         }
     }
 
-    /// The blocks, in parallel: (first pixel, pixels in the block, the block's fields).
-    fn par_blocks(
+    /// Folds in a batch of images (in parallel over pixels), `images[k]` being what the
+    /// profile's channels depend on in `samples[k]`.
+    ///
+    /// # Panics
+    /// When an image has the wrong number of pixels or scales.
+    fn fold<T: Sample, const J: usize, P: Channels<J>>(
         &mut self,
-    ) -> impl IndexedParallelIterator<Item = (usize, usize, Vec<&mut [f64]>)> {
-        let pixels = self.pixels;
+        profile: &P,
+        samples: &[ImageSample<'_, T>],
+        images: &[P::Image],
+    ) {
+        assert_eq!(samples.len(), images.len());
+        for s in samples {
+            assert_eq!(s.values.len(), self.pixels, "image size");
+            assert_eq!(s.scales.len(), self.modes, "scales per mode");
+        }
+        let Some(first) = samples.first() else {
+            return;
+        };
+        let init = self.n == 0;
+        if init {
+            self.first_scales[..self.modes].copy_from_slice(first.scales);
+        }
+        if self.modes == 1 {
+            self.fold_modes::<T, J, P, 1>(profile, samples, images, init);
+        } else {
+            self.fold_modes::<T, J, P, 2>(profile, samples, images, init);
+        }
+        self.n += samples.len();
+    }
+
+    /// [`PixelSums::fold`] for `M` modes.
+    fn fold_modes<T: Sample, const J: usize, P: Channels<J>, const M: usize>(
+        &mut self,
+        profile: &P,
+        samples: &[ImageSample<'_, T>],
+        images: &[P::Image],
+        init: bool,
+    ) {
+        assert_eq!(
+            self.fields,
+            Batch::<T, P, J, M>::FIELDS,
+            "the sums' layout is the profile's"
+        );
+        let values: Vec<&[T]> = samples.iter().map(|s| s.values).collect();
+        let scales: Vec<[f64; M]> = samples
+            .iter()
+            .map(|s| std::array::from_fn(|m| s.scales[m]))
+            .collect();
+        let batch = Batch {
+            profile,
+            values: &values,
+            scales: &scales,
+            images,
+            pixels: self.pixels,
+            first_scales: std::array::from_fn(|m| self.first_scales[m]),
+            init,
+        };
         self.data
-            .par_chunks_mut(self.fields * CHUNK)
+            .par_chunks_mut(self.fields * LANES * TASK_TILES)
             .enumerate()
-            .map(move |(b, block)| {
-                let p0 = b * CHUNK;
-                let count = CHUNK.min(pixels - p0);
-                (p0, count, block.chunks_exact_mut(CHUNK).collect())
-            })
+            .for_each(|(k, sums)| batch.fold_task(k * TASK_TILES, sums));
     }
 
-    /// The sums of pixel `p`, field by field.
-    fn pixel(&self, p: usize) -> impl Iterator<Item = f64> + '_ {
-        let base = (p / CHUNK) * self.fields * CHUNK + p % CHUNK;
-        (0..self.fields).map(move |f| self.data[base + f * CHUNK])
-    }
-
-    /// `f(sums of the pixel)` for every pixel, in parallel.
-    fn map_pixels<T: Send>(&self, f: impl Fn(&[f64]) -> T + Sync) -> Vec<T> {
+    /// `f(the pixel's sums for mode, its Σc and Σc²)` for every pixel, in parallel (the
+    /// second slice is empty for a profile shared by all pixels).
+    ///
+    /// # Panics
+    /// When `mode` is not one of the modes.
+    fn map_pixels<R: Send>(&self, mode: usize, f: impl Fn(&[f64], &[f64]) -> R + Sync) -> Vec<R> {
+        assert!(mode < self.modes, "mode {mode} of {}", self.modes);
+        let per_mode = 2 + self.channels;
+        let (mode_sums, profile_sums) = (1 + mode * per_mode, 1 + self.modes * per_mode);
+        let tile_len = self.fields * LANES;
         (0..self.pixels)
             .into_par_iter()
-            .map_init(
-                || Vec::with_capacity(self.fields),
-                |buf, p| {
-                    buf.clear();
-                    buf.extend(self.pixel(p));
-                    f(buf)
-                },
-            )
+            .map(|p| {
+                let tile = &self.data[p / LANES * tile_len..][..tile_len];
+                let mut s = [0.0; MAX_FIELDS];
+                for (v, field) in s.iter_mut().zip(tile[p % LANES..].iter().step_by(LANES)) {
+                    *v = *field;
+                }
+                f(
+                    &s[mode_sums..mode_sums + per_mode],
+                    &s[profile_sums..self.fields],
+                )
+            })
             .collect()
     }
 }
 
-/// Initialises each mode's shift K = first value × scale (fields `4m` or `5m`).
-fn init_shift<T: Sample>(fields: &mut [&mut [f64]], values: &[T], scales: &[f64], stride: usize) {
-    for (m, &scale) in scales.iter().enumerate() {
-        for (k, &v) in fields[m * stride].iter_mut().zip(values) {
-            *k = v.into() * scale;
+/// One batch of images being folded into [`PixelSums`], for `M` modes.
+struct Batch<'a, T, P: Channels<J>, const J: usize, const M: usize> {
+    profile: &'a P,
+    values: &'a [&'a [T]],
+    scales: &'a [[f64; M]],
+    images: &'a [P::Image],
+    pixels: usize,
+    first_scales: [f64; M],
+    /// Whether this is the first batch (its first image sets x₀).
+    init: bool,
+}
+
+impl<T: Sample, P: Channels<J>, const J: usize, const M: usize> Batch<'_, T, P, J, M> {
+    /// Sums per pixel ([`PixelSums`]).
+    const FIELDS: usize = 1 + M * (2 + J) + if P::PER_PIXEL { 2 } else { 0 };
+
+    /// Folds the batch into `sums`, whole tiles from tile `first_tile` on, with AVX2 and FMA
+    /// when the CPU has them.
+    fn fold_task(&self, first_tile: usize, sums: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return unsafe { self.fold_task_avx2(first_tile, sums) };
+        }
+        self.fold_task_portable::<false>(first_tile, sums)
+    }
+
+    /// [`Self::fold_task_portable`] compiled for AVX2 with fused multiply-adds: the lane
+    /// loops run 4 wide instead of SSE2's 2, and each product-and-sum is one instruction
+    /// (rounded once, so the sums differ from the portable version's in the last bits).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn fold_task_avx2(&self, first_tile: usize, sums: &mut [f64]) {
+        self.fold_task_portable::<true>(first_tile, sums)
+    }
+
+    /// The tiles of one work item, inlined into each instruction-set version; `FUSED`: with
+    /// fused multiply-adds.
+    #[inline(always)]
+    fn fold_task_portable<const FUSED: bool>(&self, first_tile: usize, sums: &mut [f64]) {
+        for (t, tile) in sums.chunks_exact_mut(Self::FIELDS * LANES).enumerate() {
+            let p0 = (first_tile + t) * LANES;
+            if p0 + LANES <= self.pixels {
+                self.fold_tile::<FUSED>(p0, tile, |values| {
+                    let lanes: &[T; LANES] = values[p0..p0 + LANES].try_into().expect("a tile");
+                    lanes.map(Into::into)
+                });
+            } else {
+                // The last tile, partial: padded with zeros.
+                self.fold_tile::<FUSED>(p0, tile, |values| {
+                    std::array::from_fn(|i| values.get(p0 + i).map_or(0.0, |&v| v.into()))
+                });
+            }
+        }
+    }
+
+    /// Folds the batch into one tile's sums (pixels `p0 .. p0 + LANES`, their values in an
+    /// image read by `load`), the sums held in locals — registers — over the images.
+    #[inline(always)]
+    fn fold_tile<const FUSED: bool>(
+        &self,
+        p0: usize,
+        tile: &mut [f64],
+        load: impl Fn(&[T]) -> [f64; LANES],
+    ) {
+        let (x0, sums) = tile.split_at_mut(LANES);
+        if self.init {
+            x0.copy_from_slice(&load(self.values[0]));
+        }
+        let shift: [[f64; LANES]; M] =
+            std::array::from_fn(|m| std::array::from_fn(|i| x0[i] * self.first_scales[m]));
+        let field = |f: usize| -> [f64; LANES] {
+            sums[f * LANES..(f + 1) * LANES].try_into().expect("a tile")
+        };
+        let per_mode = 2 + J;
+        let mut sx: [[f64; LANES]; M] = std::array::from_fn(|m| field(m * per_mode));
+        let mut sxx: [[f64; LANES]; M] = std::array::from_fn(|m| field(m * per_mode + 1));
+        let mut sxc: [[[f64; LANES]; J]; M] =
+            std::array::from_fn(|m| std::array::from_fn(|j| field(m * per_mode + 2 + j)));
+        let profile_at = M * per_mode;
+        let (mut sc, mut scc) = if P::PER_PIXEL {
+            (field(profile_at), field(profile_at + 1))
+        } else {
+            ([0.0; LANES], [0.0; LANES])
+        };
+        let context = self.profile.tile(p0);
+        for ((values, scales), image) in self.values.iter().zip(self.scales).zip(self.images) {
+            let x = load(values);
+            let c = self.profile.channels(&context, image);
+            for m in 0..M {
+                for i in 0..LANES {
+                    let d = mul_add::<FUSED>(x[i], scales[m], -shift[m][i]);
+                    sx[m][i] += d;
+                    sxx[m][i] = mul_add::<FUSED>(d, d, sxx[m][i]);
+                    for j in 0..J {
+                        sxc[m][j][i] = mul_add::<FUSED>(d, c[j][i], sxc[m][j][i]);
+                    }
+                }
+            }
+            if P::PER_PIXEL {
+                for i in 0..LANES {
+                    sc[i] += c[0][i];
+                    scc[i] += c[0][i] * c[0][i];
+                }
+            }
+        }
+        let mut store = |f: usize, v: &[f64; LANES]| {
+            sums[f * LANES..(f + 1) * LANES].copy_from_slice(v);
+        };
+        for m in 0..M {
+            store(m * per_mode, &sx[m]);
+            store(m * per_mode + 1, &sxx[m]);
+            for (j, sum) in sxc[m].iter().enumerate() {
+                store(m * per_mode + 2 + j, sum);
+            }
+        }
+        if P::PER_PIXEL {
+            store(profile_at, &sc);
+            store(profile_at + 1, &scc);
         }
     }
 }
 
 /// Streaming Pearson's r (eq. 27) of every pixel against a profile shared by all pixels (one
-/// value per image), for `modes` scalings of the images at once.
+/// value per image), for `modes` (1 or 2) scalings of the images at once.
 ///
 /// ```
 /// use sitecast_visibility::lambertian::{ImageSample, ScalarPearson};
@@ -646,22 +940,21 @@ fn init_shift<T: Sample>(fields: &mut [&mut [f64]], values: &[T], scales: &[f64]
 /// ```
 #[derive(Debug, Clone)]
 pub struct ScalarPearson {
-    modes: usize,
-    /// Per pixel, per mode: K, Σd, Σd², Σd·e.
-    sums: BlockSums,
-    n: usize,
+    /// Per pixel, per mode: Σd, Σd², Σd·e, with e = y − y₀.
+    sums: PixelSums,
     y0: f64,
     sy: f64,
     syy: f64,
 }
 
 impl ScalarPearson {
-    /// Sums for `pixels` pixels and `modes` (1 or more) scalings.
+    /// Sums for `pixels` pixels and `modes` (1 or 2) scalings.
+    ///
+    /// # Panics
+    /// Unless `modes` is 1 or 2.
     pub fn new(pixels: usize, modes: usize) -> Self {
         Self {
-            modes,
-            sums: BlockSums::new(pixels, modes * 4),
-            n: 0,
+            sums: PixelSums::new(pixels, modes, 1, false),
             y0: 0.0,
             sy: 0.0,
             syy: 0.0,
@@ -670,7 +963,7 @@ impl ScalarPearson {
 
     /// Images folded in so far.
     pub fn count(&self) -> usize {
-        self.n
+        self.sums.n
     }
 
     /// Folds in a batch of images with their profile values (in parallel over pixels).
@@ -678,98 +971,63 @@ impl ScalarPearson {
     /// # Panics
     /// When an image has the wrong number of pixels or scales.
     pub fn push_batch<T: Sample>(&mut self, batch: &[(ImageSample<'_, T>, f64)]) {
-        if batch.is_empty() {
-            return;
+        if let (0, Some((_, y))) = (self.sums.n, batch.first()) {
+            self.y0 = *y;
         }
-        let modes = self.modes;
-        for (s, _) in batch {
-            assert_eq!(s.values.len(), self.sums.pixels, "image size");
-            assert_eq!(s.scales.len(), modes, "scales per mode");
-        }
-        if self.n == 0 {
-            self.y0 = batch[0].1;
-        }
-        let first = self.n == 0;
+        let samples: Vec<ImageSample<T>> = batch.iter().map(|(s, _)| *s).collect();
         let es: Vec<f64> = batch.iter().map(|(_, y)| y - self.y0).collect();
-        self.sums.par_blocks().for_each(|(p0, count, mut f)| {
-            if first {
-                init_shift(
-                    &mut f,
-                    &batch[0].0.values[p0..p0 + count],
-                    batch[0].0.scales,
-                    4,
-                );
-            }
-            for ((sample, _), &e) in batch.iter().zip(&es) {
-                let values = &sample.values[p0..p0 + count];
-                for (m, &scale) in sample.scales.iter().enumerate() {
-                    let [k, sx, sxx, sxy] = &mut f[m * 4..m * 4 + 4] else {
-                        unreachable!()
-                    };
-                    for ((((&v, &k), sx), sxx), sxy) in values
-                        .iter()
-                        .zip(k.iter())
-                        .zip(sx.iter_mut())
-                        .zip(sxx.iter_mut())
-                        .zip(sxy.iter_mut())
-                    {
-                        let d = v.into() * scale - k;
-                        *sx += d;
-                        *sxx += d * d;
-                        *sxy += d * e;
-                    }
-                }
-            }
-        });
+        self.sums.fold(&SharedProfile, &samples, &es);
         for e in es {
             self.sy += e;
             self.syy += e * e;
         }
-        self.n += batch.len();
     }
 
     /// Whether the profile varied over the images so far.
     pub fn profile_varies(&self) -> bool {
-        let n = self.n as f64;
-        self.n >= 3 && self.syy - self.sy * self.sy / n > 1e-12 * self.syy.max(f64::MIN_POSITIVE)
+        let n = self.sums.n as f64;
+        self.sums.n >= 3
+            && self.syy - self.sy * self.sy / n > 1e-12 * self.syy.max(f64::MIN_POSITIVE)
     }
 
     /// r per pixel for mode `mode` (NaN where undefined).
+    ///
+    /// # Panics
+    /// When `mode` is not one of the modes.
     pub fn r(&self, mode: usize) -> Vec<f32> {
-        let n = self.n as f64;
-        self.sums.map_pixels(|s| {
-            let s = &s[mode * 4..mode * 4 + 4];
-            pearson_from_sums(n, s[1], s[2], s[3], self.sy, self.syy)
+        let n = self.sums.n as f64;
+        self.sums.map_pixels(mode, |s, _| {
+            pearson_from_sums(n, s[0], s[1], s[2], self.sy, self.syy) as f32
         })
     }
 }
 
 /// Streaming Pearson's r of every pixel against its own profile from its surface normal
-/// (eq. 19 or 20 with the sun's direction), for `modes` scalings of the images.
+/// (eq. 19 or 20 with the sun's direction), for `modes` (1 or 2) scalings of the images.
 #[derive(Debug, Clone)]
 pub struct NormalsPearson {
-    modes: usize,
     normals: Vec<[f32; 3]>,
     model: IlluminationModel,
-    /// Per pixel: per mode K, Σd, Σd², Σd·y; then Σy, Σy².
-    sums: BlockSums,
-    n: usize,
+    /// Per pixel: per mode Σd, Σd², Σd·y; then Σy, Σy².
+    sums: PixelSums,
 }
 
 impl NormalsPearson {
     /// Sums for the pixels of `normals` (NaN: no surface).
+    ///
+    /// # Panics
+    /// Unless `modes` is 1 or 2.
     pub fn new(normals: Vec<[f32; 3]>, model: IlluminationModel, modes: usize) -> Self {
         Self {
-            modes,
-            sums: BlockSums::new(normals.len(), modes * 4 + 2),
+            sums: PixelSums::new(normals.len(), modes, 1, true),
             normals,
             model,
-            n: 0,
         }
     }
 
     /// The expected grey level of eq. 19/20 (without the constant ρ/π) for a direct-light
     /// factor `n·l` (unclamped; NaN counts as no direct light).
+    #[inline(always)]
     fn expected(model: &IlluminationModel, dot: f64) -> f64 {
         let direct = dot.max(0.0);
         match model.adaptation {
@@ -786,73 +1044,23 @@ impl NormalsPearson {
     /// # Panics
     /// When an image has the wrong number of pixels or scales.
     pub fn push_batch<T: Sample>(&mut self, batch: &[(ImageSample<'_, T>, [f64; 3], f64)]) {
-        if batch.is_empty() {
-            return;
-        }
-        let modes = self.modes;
-        for (s, _, _) in batch {
-            assert_eq!(s.values.len(), self.normals.len(), "image size");
-            assert_eq!(s.scales.len(), modes, "scales per mode");
-        }
-        let first = self.n == 0;
-        let model = self.model;
-        let normals = &self.normals;
-        self.sums.par_blocks().for_each(|(p0, count, mut f)| {
-            if first {
-                init_shift(
-                    &mut f,
-                    &batch[0].0.values[p0..p0 + count],
-                    batch[0].0.scales,
-                    4,
-                );
-            }
-            let normals = &normals[p0..p0 + count];
-            let mut y = vec![0.0f64; count];
-            for (sample, sun, level) in batch {
-                for (y, n) in y.iter_mut().zip(normals) {
-                    let dot = f64::from(n[0]) * sun[0]
-                        + f64::from(n[1]) * sun[1]
-                        + f64::from(n[2]) * sun[2];
-                    *y = level * Self::expected(&model, dot);
-                }
-                let values = &sample.values[p0..p0 + count];
-                for (m, &scale) in sample.scales.iter().enumerate() {
-                    let [k, sx, sxx, sxy] = &mut f[m * 4..m * 4 + 4] else {
-                        unreachable!()
-                    };
-                    for (((((&v, &y), &k), sx), sxx), sxy) in values
-                        .iter()
-                        .zip(&y)
-                        .zip(k.iter())
-                        .zip(sx.iter_mut())
-                        .zip(sxx.iter_mut())
-                        .zip(sxy.iter_mut())
-                    {
-                        let d = v.into() * scale - k;
-                        *sx += d;
-                        *sxx += d * d;
-                        *sxy += d * y;
-                    }
-                }
-                let [sy, syy] = &mut f[modes * 4..modes * 4 + 2] else {
-                    unreachable!()
-                };
-                for ((&y, sy), syy) in y.iter().zip(sy.iter_mut()).zip(syy.iter_mut()) {
-                    *sy += y;
-                    *syy += y * y;
-                }
-            }
-        });
-        self.n += batch.len();
+        let samples: Vec<ImageSample<T>> = batch.iter().map(|(s, _, _)| *s).collect();
+        let images: Vec<([f64; 3], f64)> = batch.iter().map(|&(_, sun, l)| (sun, l)).collect();
+        let profile = NormalProfiles {
+            normals: &self.normals,
+            model: self.model,
+        };
+        self.sums.fold(&profile, &samples, &images);
     }
 
     /// r per pixel for `mode`, NaN where undefined (no normal, constant series).
+    ///
+    /// # Panics
+    /// When `mode` is not one of the modes.
     pub fn r(&self, mode: usize) -> Vec<f32> {
-        let n = self.n as f64;
-        let modes = self.modes;
-        let r = self.sums.map_pixels(|s| {
-            let m = &s[mode * 4..mode * 4 + 4];
-            pearson_from_sums(n, m[1], m[2], m[3], s[modes * 4], s[modes * 4 + 1])
+        let n = self.sums.n as f64;
+        let r = self.sums.map_pixels(mode, |s, y| {
+            pearson_from_sums(n, s[0], s[1], s[2], y[0], y[1]) as f32
         });
         r.into_iter()
             .zip(&self.normals)
@@ -862,10 +1070,9 @@ impl NormalsPearson {
 
     /// Pixels with a normal whose expected profile was constant over the images.
     pub fn constant_profiles(&self) -> usize {
-        let n = self.n as f64;
-        let modes = self.modes;
-        let constant = self.sums.map_pixels(|s| {
-            let (sy, syy) = (s[modes * 4], s[modes * 4 + 1]);
+        let n = self.sums.n as f64;
+        let constant = self.sums.map_pixels(0, |_, y| {
+            let (sy, syy) = (y[0], y[1]);
             syy - sy * sy / n <= 1e-12 * syy.max(f64::MIN_POSITIVE)
         });
         constant
@@ -877,15 +1084,13 @@ impl NormalsPearson {
 }
 
 /// Streaming least-squares fit of every pixel to eq. 25 with free amplitude and phase,
-/// `x ≈ a + b cos φt + c sin φt`, for `modes` scalings of the images.
+/// `x ≈ a + b cos φt + c sin φt`, for `modes` (1 or 2) scalings of the images.
 #[derive(Debug, Clone)]
 pub struct SinusoidFit {
-    modes: usize,
-    /// Per pixel, per mode: K, Σd, Σd², Σd·cos, Σd·sin.
-    sums: BlockSums,
+    /// Per pixel, per mode: Σd, Σd², Σd·cos, Σd·sin.
+    sums: PixelSums,
     /// Σ u uᵀ for u = [1, cos φt, sin φt], row-major.
     gram: [f64; 9],
-    n: usize,
 }
 
 /// One pixel's fit.
@@ -900,13 +1105,14 @@ pub struct PixelFit {
 }
 
 impl SinusoidFit {
-    /// Sums for `pixels` pixels and `modes` scalings.
+    /// Sums for `pixels` pixels and `modes` (1 or 2) scalings.
+    ///
+    /// # Panics
+    /// Unless `modes` is 1 or 2.
     pub fn new(pixels: usize, modes: usize) -> Self {
         Self {
-            modes,
-            sums: BlockSums::new(pixels, modes * 5),
+            sums: PixelSums::new(pixels, modes, 2, false),
             gram: [0.0; 9],
-            n: 0,
         }
     }
 
@@ -915,48 +1121,9 @@ impl SinusoidFit {
     /// # Panics
     /// When an image has the wrong number of pixels or scales.
     pub fn push_batch<T: Sample>(&mut self, batch: &[(ImageSample<'_, T>, f64)]) {
-        if batch.is_empty() {
-            return;
-        }
-        let modes = self.modes;
-        for (s, _) in batch {
-            assert_eq!(s.values.len(), self.sums.pixels, "image size");
-            assert_eq!(s.scales.len(), modes, "scales per mode");
-        }
-        let first = self.n == 0;
+        let samples: Vec<ImageSample<T>> = batch.iter().map(|(s, _)| *s).collect();
         let cs: Vec<(f64, f64)> = batch.iter().map(|(_, h)| (h.cos(), h.sin())).collect();
-        self.sums.par_blocks().for_each(|(p0, count, mut f)| {
-            if first {
-                init_shift(
-                    &mut f,
-                    &batch[0].0.values[p0..p0 + count],
-                    batch[0].0.scales,
-                    5,
-                );
-            }
-            for ((sample, _), &(cos, sin)) in batch.iter().zip(&cs) {
-                let values = &sample.values[p0..p0 + count];
-                for (m, &scale) in sample.scales.iter().enumerate() {
-                    let [k, sx, sxx, sxc, sxs] = &mut f[m * 5..m * 5 + 5] else {
-                        unreachable!()
-                    };
-                    for (((((&v, &k), sx), sxx), sxc), sxs) in values
-                        .iter()
-                        .zip(k.iter())
-                        .zip(sx.iter_mut())
-                        .zip(sxx.iter_mut())
-                        .zip(sxc.iter_mut())
-                        .zip(sxs.iter_mut())
-                    {
-                        let d = v.into() * scale - k;
-                        *sx += d;
-                        *sxx += d * d;
-                        *sxc += d * cos;
-                        *sxs += d * sin;
-                    }
-                }
-            }
-        });
+        self.sums.fold(&SinusoidBasis, &samples, &cs);
         for (cos, sin) in cs {
             let u = [1.0, cos, sin];
             for i in 0..3 {
@@ -965,19 +1132,18 @@ impl SinusoidFit {
                 }
             }
         }
-        self.n += batch.len();
     }
 
     /// Images folded in so far.
     pub fn count(&self) -> usize {
-        self.n
+        self.sums.n
     }
 
     /// The inverse of the normal-equation matrix, `None` when the hour angles do not
     /// determine a sinusoid (fewer than 3 distinct hour angles modulo 2π, or nearly so).
     fn gram_inverse(&self) -> Option<[f64; 9]> {
         let g = &self.gram;
-        let n = self.n as f64;
+        let n = self.sums.n as f64;
         let cof = |a: usize, b: usize, c: usize, d: usize| g[a] * g[d] - g[b] * g[c];
         let inv_t = [
             cof(4, 5, 7, 8),
@@ -992,7 +1158,7 @@ impl SinusoidFit {
         ];
         let det = g[0] * inv_t[0] + g[1] * inv_t[1] + g[2] * inv_t[2];
         // (det.is_nan() fails the test too.)
-        if self.n < 4 || det.abs().is_nan() || det.abs() <= 1e-9 * n * n * n {
+        if self.sums.n < 4 || det.abs().is_nan() || det.abs() <= 1e-9 * n * n * n {
             return None;
         }
         // The cofactor matrix is symmetric for a symmetric g.
@@ -1005,36 +1171,57 @@ impl SinusoidFit {
     }
 
     /// The fit of every pixel for `mode` (NaN where undefined).
+    ///
+    /// # Panics
+    /// When `mode` is not one of the modes.
     pub fn fits(&self, mode: usize) -> Vec<PixelFit> {
         let nan = PixelFit {
             r: f32::NAN,
             phase_rad: f32::NAN,
             amplitude: f32::NAN,
         };
+        self.map_fits(mode, nan, |r, beta| PixelFit {
+            r: r as f32,
+            phase_rad: beta[2].atan2(beta[1]) as f32,
+            amplitude: beta[1].hypot(beta[2]) as f32,
+        })
+    }
+
+    /// R alone of every pixel for `mode` (NaN where undefined): [`SinusoidFit::fits`]
+    /// without the phase and amplitude, which cost more than the fit.
+    ///
+    /// # Panics
+    /// When `mode` is not one of the modes.
+    pub fn r(&self, mode: usize) -> Vec<f32> {
+        self.map_fits(mode, f32::NAN, |r, _| r as f32)
+    }
+
+    /// `f(R, [a, b, c])` of every pixel's fit for `mode`, `undefined` where there is none
+    /// (hour angles that do not determine a sinusoid, a constant pixel).
+    fn map_fits<R: Send + Sync + Clone>(
+        &self,
+        mode: usize,
+        undefined: R,
+        f: impl Fn(f64, [f64; 3]) -> R + Sync,
+    ) -> Vec<R> {
         let Some(inv) = self.gram_inverse() else {
-            return vec![nan; self.sums.pixels];
+            return vec![undefined; self.sums.pixels];
         };
-        let n = self.n as f64;
-        self.sums.map_pixels(|px| {
-            let s = &px[mode * 5..mode * 5 + 5];
-            let b = [s[1], s[3], s[4]];
+        let n = self.sums.n as f64;
+        self.sums.map_pixels(mode, |s, _| {
+            let b = [s[0], s[2], s[3]];
             let beta = [
                 inv[0] * b[0] + inv[1] * b[1] + inv[2] * b[2],
                 inv[3] * b[0] + inv[4] * b[1] + inv[5] * b[2],
                 inv[6] * b[0] + inv[7] * b[1] + inv[8] * b[2],
             ];
-            let mean_term = s[1] * s[1] / n;
-            let sst = s[2] - mean_term;
+            let mean_term = s[0] * s[0] / n;
+            let sst = s[1] - mean_term;
             if sst.is_nan() || sst <= 0.0 {
-                return nan;
+                return undefined.clone();
             }
             let explained = beta[0] * b[0] + beta[1] * b[1] + beta[2] * b[2] - mean_term;
-            let r2 = (explained / sst).clamp(0.0, 1.0);
-            PixelFit {
-                r: r2.sqrt() as f32,
-                phase_rad: beta[2].atan2(beta[1]) as f32,
-                amplitude: beta[1].hypot(beta[2]) as f32,
-            }
+            f((explained / sst).clamp(0.0, 1.0).sqrt(), beta)
         })
     }
 }
@@ -1455,7 +1642,7 @@ pub fn lambertian_map(
                 })
                 .collect();
             let r: Vec<f32> = fits.iter().map(|f| f.r).collect();
-            let raw = (modes == 2).then(|| a.fits(1).iter().map(|f| f.r).collect());
+            let raw = (modes == 2).then(|| a.r(1));
             (r, raw, Some(azimuth))
         }
         Accumulator::Normals(a) => {
@@ -1667,9 +1854,9 @@ enum Accumulator {
     Normals(NormalsPearson),
 }
 
-/// Images folded into the sums per pass over them: the sums are streamed through memory
-/// once per batch, so larger batches cost less per image; ≈ 64 MB of `u16` images (16 of
-/// 1920 × 1080), at least twice the threads, at most 64.
+/// Images folded into the sums per pass over them: each tile of sums is loaded into
+/// registers once per batch, so larger batches cost less per image (little beyond 16);
+/// ≈ 64 MB of `u16` images (16 of 1920 × 1080), at least twice the threads, at most 64.
 fn default_batch_size(pixels: usize) -> usize {
     let by_memory = (64 << 20) / (2 * pixels.max(1));
     by_memory.clamp(2 * rayon::current_num_threads(), 64)
@@ -1986,6 +2173,64 @@ mod tests {
         }
         assert!(acc.r(0).iter().all(|r| r.is_nan()));
         assert!(acc.profile_varies());
+    }
+
+    #[test]
+    fn tile_sums_match_the_two_pass_formula_in_f64() {
+        // 16-bit levels around 50 000 varying by a few hundred, a first image 5000 levels
+        // brighter than the rest (the shift K is then far from the mean), a partial last
+        // tile and uneven batches: r from the streamed sums, before rounding to f32, is the
+        // two-pass r to 1e-12 in both modes.
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let (pixels, images) = (4099, 200);
+        let values: Vec<Vec<u16>> = (0..images)
+            .map(|t| {
+                let first = if t == 0 { 5000 } else { 0 };
+                (0..pixels)
+                    .map(|p| {
+                        (50_000 + (p * 37 + t * 11) % 400 + first) as u16 + rng.random_range(0..300)
+                    })
+                    .collect()
+            })
+            .collect();
+        let ys: Vec<f64> = (0..images)
+            .map(|t| 1000.0 + (t as f64 * 0.05).sin() * 3.0 + rng.random_range(-0.5..0.5))
+            .collect();
+        let scales: Vec<[f64; 2]> = (0..images)
+            .map(|_| [rng.random_range(0.3..2.0) / 65535.0, 1.0 / 65535.0])
+            .collect();
+        let mut acc = ScalarPearson::new(pixels, 2);
+        let mut t = 0;
+        for size in [1, 7, 16, 64, 112] {
+            let batch: Vec<_> = (t..t + size)
+                .map(|i| {
+                    let sample = ImageSample {
+                        values: &values[i][..],
+                        scales: &scales[i][..],
+                    };
+                    (sample, ys[i])
+                })
+                .collect();
+            acc.push_batch(&batch);
+            t += size;
+        }
+        assert_eq!(acc.count(), images);
+        let n = images as f64;
+        for mode in [0, 1] {
+            let r = acc.sums.map_pixels(mode, |s, _| {
+                pearson_from_sums(n, s[0], s[1], s[2], acc.sy, acc.syy)
+            });
+            for (p, r) in r.iter().enumerate() {
+                let x: Vec<f64> = (0..images)
+                    .map(|t| f64::from(values[t][p]) * scales[t][mode])
+                    .collect();
+                let direct = pearson_r(&x, &ys).unwrap();
+                assert!(
+                    (r - direct).abs() < 1e-12,
+                    "mode {mode} pixel {p}: {r} vs {direct}"
+                );
+            }
+        }
     }
 
     #[test]
