@@ -748,6 +748,7 @@ fn summary_json(
     };
     let effect = r.normalisation_effect.map(|e| {
         json!({
+            "row_step": e.row_step,
             "pixels_compared": e.pixels_compared,
             "mean_abs_delta_r": e.mean_abs_delta_r,
             "max_abs_delta_r": e.max_abs_delta_r,
@@ -849,8 +850,17 @@ fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &Out
     );
     if let Some(e) = r.normalisation_effect {
         println!(
-            "without normalisation: {} pixels ≥ {} (mean |Δr| {:.4}, max {:.4})",
-            e.above_threshold_unnormalised, r.threshold, e.mean_abs_delta_r, e.max_abs_delta_r
+            "without normalisation{}: {} pixels ≥ {} against {} with it (mean |Δr| {:.4}, max {:.4})",
+            if e.row_step > 1 {
+                format!(" (on 1 row in {}, {} pixels)", e.row_step, e.pixels_compared)
+            } else {
+                String::new()
+            },
+            e.above_threshold_unnormalised,
+            r.threshold,
+            e.above_threshold_normalised,
+            e.mean_abs_delta_r,
+            e.max_abs_delta_r
         );
     }
     println!(

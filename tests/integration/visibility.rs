@@ -476,6 +476,9 @@ fn issue6_lambertian_maps_of_a_simulated_series_separate_lambertian_surfaces() {
         let (precision, recall, detected) = precision_recall(&r, &s.classes, threshold, applicable);
         let effect = &summary["normalisation"]["effect"];
         let raw_above = effect["above_threshold_unnormalised"].as_u64().unwrap();
+        // 48 rows: the comparison covers every row, so the whole map.
+        assert_eq!(effect["row_step"], 1);
+        assert_eq!(effect["above_threshold_normalised"], detected);
         let delta = effect["mean_abs_delta_r"].as_f64().unwrap();
         table.push_str(&format!(
             "{profile:<16} {precision:>9.3} {recall:>7.3} {detected:>9} {raw_above:>13} {delta:>9.3}\n"

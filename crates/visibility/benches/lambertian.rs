@@ -1,22 +1,26 @@
 //! The Lambertian confidence map of a series of 1920 × 1080 8-bit PNGs: images per second
-//! and CPU time per image against the decode-only figures measured in the same run (the
-//! baseline: the map should be limited by image decoding; CPU time is the steadier figure
-//! on a shared machine), and peak memory (VmHWM of a fresh child process running the one
-//! map, and in this process after a reset through `/proc/self/clear_refs`) for two series
-//! lengths (it should not grow with the number of images).
+//! and CPU time per image against decoding alone (the baseline: `image::open` of the same
+//! images with the same parallelism, timed just before each map; the map should be limited
+//! by image decoding; CPU time is the steadier figure on a shared machine), and peak memory
+//! (VmHWM of a fresh child process running the one map, and in this process after a reset
+//! through `/proc/self/clear_refs`) for two series lengths (it should not grow with the
+//! number of images).
 //!
 //! `SITECAST_LAMBERTIAN_IMAGES` (default 100) sets the longer series; the shorter one is a
 //! fifth of it (`SITECAST_LAMBERTIAN_IMAGES=500` compares 100 with 500 images, as issue 6
-//! asks). The images — procedural texture × a daily light curve × a per-image gain, plus
-//! noise so that PNG compression is realistic (≈ 1 MB each) — are written once into
-//! `$TMPDIR/sitecast_lambertian_bench_<N>/` and reused by later runs. Two profiles are
-//! timed: `sinusoid` (one value per image) and `any-orientation` (the largest per-pixel
-//! state), both with the median normalisation and the unnormalised comparison, as the
-//! command runs by default (`SITECAST_LAMBERTIAN_BATCH` overrides the images folded in per
-//! pass over the sums, default ≈ 64 MB of images). Before them, the folding alone (decoded
-//! images into the sums, no decoding) is timed, its CPU time per image given as a share of
-//! decoding's: what the map adds to decoding, at most. Criterion then times the map over 20
-//! images.
+//! asks). The images — a sky band of constant luminance over ground of procedural albedo
+//! under a daily light curve, all × a per-image camera gain, plus noise so that PNG
+//! compression is realistic (≈ 1 MB each) — are written once into
+//! `$TMPDIR/sitecast_lambertian_bench_<N>/` and reused by later runs; every image is decoded
+//! once before anything is timed. Two profiles are timed: `sinusoid` (one value per image)
+//! and `any-orientation` (the largest per-pixel state), both with the sky normalisation
+//! (sky band as the mask, no luminance reference) and the unnormalised comparison, as the
+//! command runs by default with a sky mask (`SITECAST_LAMBERTIAN_BATCH` overrides the images
+//! folded in per pass over the sums, default ≈ 64 MB of images); the ground follows the
+//! light curve once the gain is divided out, so most of it should reach r ≥ 0.9. Before
+//! them, the folding alone (decoded images into the sums, no decoding) is timed, its CPU
+//! time per image given as a share of decoding's: what the map adds to decoding, at most.
+//! Criterion then times the map over 20 images.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -24,12 +28,17 @@ use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use rayon::prelude::*;
-use sitecast_visibility::lambertian::{lambertian_map, LambertianOptions, Normalisation, Profile};
-use sitecast_visibility::series::{read_luminance, SeriesIndex};
+use sitecast_visibility::lambertian::{
+    lambertian_map, sample_pixels, LambertianOptions, Normalisation, Profile, SkyLuminance,
+    SkyReference,
+};
+use sitecast_visibility::series::{read_luminance_u16 as read_luminance, SeriesIndex};
 use sitecast_visibility::Site;
 
 const W: u32 = 1920;
 const H: u32 = 1080;
+/// Rows of sky at the top of the images.
+const SKY_ROWS: u32 = 300;
 
 /// CPU time of this process so far (user + system, all threads), seconds.
 fn cpu_seconds() -> f64 {
@@ -68,12 +77,12 @@ fn series(n: usize) -> (PathBuf, PathBuf) {
     }
     std::fs::create_dir_all(&dir).unwrap();
     let start = Instant::now();
-    // A fixed texture: 8 × 8 blocks of albedo, a horizon of sky on top.
+    // A fixed texture: 8 × 8 blocks of albedo (NaN: the sky band on top).
     let albedo: Vec<f32> = (0..(W * H) as u64)
         .map(|p| {
             let (x, y) = (p % u64::from(W), p / u64::from(W));
-            if y < 300 {
-                1.0
+            if y < u64::from(SKY_ROWS) {
+                f32::NAN
             } else {
                 0.1 + 0.5 * (hash((y / 8) << 20 | (x / 8)) % 1000) as f32 / 1000.0
             }
@@ -104,7 +113,8 @@ fn series(n: usize) -> (PathBuf, PathBuf) {
             .enumerate()
             .map(|(p, a)| {
                 let noise = (hash((i as u64) << 32 | p as u64) % 7) as f32 - 3.0;
-                (a * light * gain * 230.0 + noise).clamp(0.0, 255.0) as u8
+                let luminance = if a.is_nan() { 0.8 } else { a * light };
+                (luminance * gain * 230.0 + noise).clamp(0.0, 255.0) as u8
             })
             .collect();
         image::GrayImage::from_raw(W, H, pixels)
@@ -116,6 +126,8 @@ fn series(n: usize) -> (PathBuf, PathBuf) {
         csv.push_str(&format!("{name},{time},true\n"));
     }
     std::fs::write(&index, csv).unwrap();
+    // Written back to disk before anything is timed (`sync` is in coreutils).
+    let _ = std::process::Command::new("sync").status();
     let bytes: u64 = names
         .iter()
         .map(|(f, _)| std::fs::metadata(dir.join(f)).unwrap().len())
@@ -129,21 +141,20 @@ fn series(n: usize) -> (PathBuf, PathBuf) {
     (dir, index)
 }
 
-/// Decode-only rate over the first `n` images, with the map's parallelism (batches of twice
-/// the thread count).
-fn decode_rate(dir: &Path, index: &SeriesIndex, n: usize) -> (f64, f64) {
+/// Decode-only rate over the first `n` images (`image::open`, the decoder the map uses),
+/// in batches of twice the thread count decoded in parallel: (images/s, CPU s per image).
+fn decode_rate(index: &SeriesIndex, n: usize) -> (f64, f64) {
+    read_rate(index, n, &|path| image::open(path).unwrap().as_bytes()[0])
+}
+
+/// [`decode_rate`] of `read`, which returns a byte of what it read.
+fn read_rate(index: &SeriesIndex, n: usize, read: &(dyn Fn(&Path) -> u8 + Sync)) -> (f64, f64) {
     let batch = 2 * rayon::current_num_threads();
     let cpu = cpu_seconds();
     let start = Instant::now();
     for rows in index.rows[..n].chunks(batch) {
-        let sums: Vec<f32> = rows
-            .par_iter()
-            .map(|r| {
-                let img = read_luminance(&dir.join(&r.file), Some((W, H))).unwrap();
-                img.values[0]
-            })
-            .collect();
-        black_box(sums);
+        let firsts: Vec<u8> = rows.par_iter().map(|r| read(&r.path)).collect();
+        black_box(firsts);
     }
     (
         n as f64 / start.elapsed().as_secs_f64(),
@@ -185,7 +196,7 @@ fn fold_only(decode_cpu_s: f64) {
             (
                 ImageSample {
                     values: v,
-                    scales: &[1.3, 1.0],
+                    scale: 1.3,
                 },
                 i as f64,
             )
@@ -206,13 +217,13 @@ fn fold_only(decode_cpu_s: f64) {
             (cpu_seconds() - cpu) / images,
         )
     };
-    let mut scalar = ScalarPearson::new(pixels, 2);
+    let mut scalar = ScalarPearson::new(pixels);
     let (scalar_rate, scalar_cpu) = time(&mut || scalar.push_batch(&items));
-    let mut fit = SinusoidFit::new(pixels, 2);
+    let mut fit = SinusoidFit::new(pixels);
     let (fit_rate, fit_cpu) = time(&mut || fit.push_batch(&items));
-    black_box((scalar.r(0), fit.count()));
+    black_box((scalar.r(), fit.count()));
     println!(
-        "lambertian fold-only (no decoding; batches of {batch}, 2 modes: normalised and raw): \
+        "lambertian fold-only (no decoding, no comparison; batches of {batch}): \
          sinusoid {scalar_rate:.1} images/s, {:.2} ms CPU per image ({:.0} % of decoding's); \
          any-orientation {fit_rate:.1} images/s, {:.2} ms CPU per image ({:.0} % of decoding's)",
         1e3 * scalar_cpu,
@@ -225,7 +236,12 @@ fn fold_only(decode_cpu_s: f64) {
 fn options(profile: Profile) -> LambertianOptions {
     let mut o = LambertianOptions::new(profile);
     o.site = Some(Site::new(48.77, 2.01, 168.0).unwrap());
-    o.normalisation = Normalisation::Median;
+    let sky: Vec<bool> = (0..W * H).map(|p| p < SKY_ROWS * W).collect();
+    o.normalisation = Normalisation::Sky(SkyReference {
+        pixels: sample_pixels(&sky, 4096),
+        luminance: SkyLuminance::Uniform,
+    });
+    o.sky_mask = Some(sky);
     o.min_sun_elevation_deg = -90.0;
     o.batch_size = batch_override();
     o
@@ -291,17 +307,29 @@ fn lambertian(c: &mut Criterion) {
         child(&job, &index);
     }
     let threads = rayon::current_num_threads();
-    let (decode, decode_cpu) = decode_rate(&dir, &index, n);
+    // Every image decoded once untimed (page cache, CPU clocks), then the baseline.
+    decode_rate(&index, n);
+    let (decode, decode_cpu) = decode_rate(&index, n);
     println!(
         "lambertian decode-only (baseline): {decode:.1} images/s, {:.1} ms CPU per image ({W}×{H} 8-bit grey PNG, {threads} threads)",
         1e3 * decode_cpu
     );
+    let (read, read_cpu) = read_rate(&index, n, &|path| {
+        read_luminance(path, Some((W, H))).unwrap().values[0] as u8
+    });
+    println!(
+        "lambertian decode + luminance as the map reads it: {read:.1} images/s, {:.1} ms CPU per image",
+        1e3 * read_cpu
+    );
     fold_only(decode_cpu);
+    let ground_pixels = ((H - SKY_ROWS) * W) as f64;
     for name in ["sinusoid", "any-orientation"] {
         let profile = profile_named(name);
         for count in [n / 5, n] {
             let part = first(&index, count);
             let fresh = peak_in_child(name, count);
+            // The baseline of this map: decoding the same images just before it.
+            let (decode, decode_cpu) = decode_rate(&index, count);
             let reset = reset_peak_memory();
             let before = sitecast_depth::outputs::peak_memory_bytes().unwrap_or(0);
             let cpu = cpu_seconds();
@@ -314,11 +342,14 @@ fn lambertian(c: &mut Criterion) {
             let rate = count as f64 / wall;
             let t = result.report.timing;
             println!(
-                "lambertian {name}: {count} images in {wall:.2} s = {rate:.1} images/s ({:.0} % of \
-                 decode-only), {:.1} ms CPU per image ({:.0} % decoding); decoding {:.1} ms per image per thread, folding into the sums {:.1} ms \
-                 wall per image; peak memory {:.0} MB in a fresh process ({:.0} MB here{}, resident before {:.0} MB), {} pixels ≥ 0.9",
+                "lambertian {name}: {count} images in {wall:.2} s = {rate:.1} images/s against {decode:.1} \
+                 decoding alone ({:.0} %); {:.2} ms CPU per image against {:.2} ({:.0} % decoding); \
+                 decoding {:.2} ms per image per thread, folding into the sums {:.2} ms wall per image; \
+                 peak memory {:.0} MB in a fresh process ({:.0} MB here{}, resident before {:.0} MB); \
+                 {:.1} % of the ground ≥ 0.9",
                 100.0 * rate / decode,
                 1e3 * cpu_per_image,
+                1e3 * decode_cpu,
                 100.0 * decode_cpu / cpu_per_image,
                 1e3 * t.decode_thread_s / count as f64,
                 1e3 * t.accumulate_s / count as f64,
@@ -326,7 +357,7 @@ fn lambertian(c: &mut Criterion) {
                 peak as f64 / 1e6,
                 if reset { "" } else { " (VmHWM not reset: since start)" },
                 before as f64 / 1e6,
-                result.report.above_threshold,
+                100.0 * result.report.above_threshold as f64 / ground_pixels,
             );
             black_box(result);
         }

@@ -55,8 +55,11 @@
 //!   ([`SkyLuminance::Uniform`]). With a luminance reference, x/k̂t is the pixel's luminance
 //!   up to one constant for the whole series — what the luminance profiles need.
 //!
-//! The map is computed for the chosen normalisation and, in the same pass, without it, and
-//! the report says how much the normalisation changed it ([`NormalisationEffect`]).
+//! The map is computed for the chosen normalisation and, in the same pass, without it on
+//! every few image rows (an eighth of the pixels of an image 256 rows high or more, every
+//! row of a smaller one), and the report says how much the normalisation changed it there
+//! ([`NormalisationEffect`]). The comparison costs an eighth of the map instead of doubling
+//! it; `--normalise none` gives the whole map without normalisation.
 //!
 //! # Clear-sky images ([`ClearSkyMethod`])
 //! Only images with the sun at least [`LambertianOptions::min_sun_elevation_deg`] up are
@@ -300,8 +303,8 @@ pub struct LambertianOptions {
     /// fog of visibility V multiplies the contrast of ground at distance d by e^(−3d/V), so
     /// 0.5 keeps images with V ≳ 4 d).
     pub contrast_fraction: f64,
-    /// Also compute the map without normalisation, to report the normalisation's effect
-    /// (default true; ignored with [`Normalisation::None`]).
+    /// Also compute the map without normalisation on every few rows, to report the
+    /// normalisation's effect (default true; ignored with [`Normalisation::None`]).
     pub compare_unnormalised: bool,
     /// Images decoded and folded in at a time (0: about 64 MB of images, at least twice the
     /// number of rayon threads); while one batch is folded in, the next is decoded.
@@ -439,18 +442,21 @@ pub struct UsedImage {
     pub contrast: Option<f64>,
 }
 
-/// How much the normalisation changed the map.
+/// How much the normalisation changed the map, measured on every `row_step`-th image row
+/// (the map without normalisation is computed there only; module documentation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormalisationEffect {
-    /// Pixels with a value in both maps.
+    /// Every how many image rows the maps are compared on (1: all of them).
+    pub row_step: u32,
+    /// Pixels of those rows with a value in both maps.
     pub pixels_compared: usize,
     /// Mean |r − r_unnormalised| over them.
     pub mean_abs_delta_r: f64,
-    /// Largest |r − r_unnormalised|.
+    /// Largest |r − r_unnormalised| over them.
     pub max_abs_delta_r: f64,
-    /// Pixels ≥ threshold with the normalisation.
+    /// Pixels of those rows ≥ threshold with the normalisation.
     pub above_threshold_normalised: usize,
-    /// Pixels ≥ threshold without it.
+    /// Pixels of those rows ≥ threshold without it (sky pixels left out).
     pub above_threshold_unnormalised: usize,
 }
 
@@ -482,8 +488,6 @@ pub struct LambertianMap {
     /// `any-orientation`: the normal azimuth of the vertical surface with the fitted phase,
     /// degrees clockwise from north in [0, 360), NaN where r is.
     pub azimuth_deg: Option<Vec<f32>>,
-    /// r without normalisation, when compared.
-    pub r_unnormalised: Option<Vec<f32>>,
 }
 
 /// Which pass [`lambertian_map`] is in, for progress displays.
@@ -539,23 +543,22 @@ impl Sample for f32 {}
 impl Sample for u16 {}
 impl Sample for u8 {}
 
-/// One image's values and its scale per accumulated mode (1/k̂t for the normalised mode, 1
-/// for the unnormalised one); the value accumulated is `value × scale`.
+/// One image's values and the scale they are accumulated with (`value × scale`: 1/k̂t, the
+/// normalisation's, or 1 for raw grey levels).
 #[derive(Debug, Clone, Copy)]
 pub struct ImageSample<'a, T: Sample = f32> {
     /// Grey levels, row-major.
     pub values: &'a [T],
-    /// One multiplier per mode.
-    pub scales: &'a [f64],
+    /// The multiplier.
+    pub scale: f64,
 }
 
 /// Pixels per tile of the sums: one AVX2 register of `f64` per sum (two SSE2 ones).
 const LANES: usize = 4;
 /// Tiles per parallel work item (4096 pixels).
 const TASK_TILES: usize = 1024;
-/// The most sums a pixel has ([`PixelSums`]): x₀, 2 modes × (Σd, Σd², 2 channel sums), Σc,
-/// Σc².
-const MAX_FIELDS: usize = 1 + 2 * 4 + 2;
+/// The most sums a pixel has ([`PixelSums`]): x₀, Σd, Σd², 2 channel sums, Σc, Σc².
+const MAX_FIELDS: usize = 1 + 4 + 2;
 
 /// r from shifted sums; NaN when either series is constant.
 fn pearson_from_sums(n: f64, sx: f64, sxx: f64, sxy: f64, sy: f64, syy: f64) -> f64 {
@@ -659,48 +662,42 @@ impl Channels<1> for NormalProfiles<'_> {
 
 /// The per-pixel `f64` sums of an accumulator, and the one path folding images into them.
 ///
-/// Per pixel, for `modes` (1 or 2) scalings of the images (`value × scale`) and `J`
-/// channels c per image ([`Channels`]): the pixel's first value x₀ (unscaled); then per
-/// mode Σd, Σd² and Σd·c for each channel, with `d = value × scale − x₀ × scale₀` shifted by
-/// the mode's first value, so 8-bit grey levels around 200 lose no precision to
-/// cancellation; then, for a profile that differs per pixel, Σc and Σc².
+/// Per pixel, for images accumulated as `value × scale` and `J` channels c per image
+/// ([`Channels`]): the pixel's first value x₀ (unscaled); then Σd, Σd² and Σd·c for each
+/// channel, with `d = value × scale − x₀ × scale₀` shifted by the first scaled value, so
+/// 8-bit grey levels around 200 lose no precision to cancellation; then, for a profile that
+/// differs per pixel, Σc and Σc².
 ///
 /// Layout: tiles of [`LANES`] pixels, each tile's sums one field after the other (field f
 /// of lane i of tile t at `(t · fields + f) · LANES + i`). A batch of images is folded in
 /// tile by tile, the tile's sums held in registers while the batch's images go by: the sums
-/// (50–90 bytes per pixel) are read and written once per batch instead of once per image,
-/// and what is left per pixel and image is the arithmetic — per mode, one multiply-add for
-/// d and one per sum.
+/// (32–56 bytes per pixel) are read and written once per batch instead of once per image,
+/// and what is left per pixel and image is the arithmetic — one multiply-add for d and one
+/// per sum.
 #[derive(Debug, Clone)]
 struct PixelSums {
     pixels: usize,
-    modes: usize,
     /// J, the channels per image.
     channels: usize,
     fields: usize,
     data: Vec<f64>,
-    /// Each mode's scale in the first image: the shifts are x₀ times these.
-    first_scales: [f64; 2],
+    /// The scale of the first image: the shifts are x₀ times it.
+    first_scale: f64,
     /// Images folded in.
     n: usize,
 }
 
 impl PixelSums {
     /// Zero sums for `pixels` pixels.
-    ///
-    /// # Panics
-    /// Unless `modes` is 1 or 2.
-    fn new(pixels: usize, modes: usize, channels: usize, per_pixel: bool) -> Self {
-        assert!((1..=2).contains(&modes), "1 or 2 modes, not {modes}");
-        let fields = 1 + modes * (2 + channels) + if per_pixel { 2 } else { 0 };
+    fn new(pixels: usize, channels: usize, per_pixel: bool) -> Self {
+        let fields = 3 + channels + if per_pixel { 2 } else { 0 };
         assert!(fields <= MAX_FIELDS);
         Self {
             pixels,
-            modes,
             channels,
             fields,
             data: vec![0.0; pixels.div_ceil(LANES) * fields * LANES],
-            first_scales: [0.0; 2],
+            first_scale: 0.0,
             n: 0,
         }
     }
@@ -709,7 +706,7 @@ impl PixelSums {
     /// profile's channels depend on in `samples[k]`.
     ///
     /// # Panics
-    /// When an image has the wrong number of pixels or scales.
+    /// When an image has the wrong number of pixels.
     fn fold<T: Sample, const J: usize, P: Channels<J>>(
         &mut self,
         profile: &P,
@@ -717,67 +714,43 @@ impl PixelSums {
         images: &[P::Image],
     ) {
         assert_eq!(samples.len(), images.len());
+        assert_eq!(
+            self.fields,
+            Batch::<T, P, J>::FIELDS,
+            "the sums' layout is the profile's"
+        );
         for s in samples {
             assert_eq!(s.values.len(), self.pixels, "image size");
-            assert_eq!(s.scales.len(), self.modes, "scales per mode");
         }
         let Some(first) = samples.first() else {
             return;
         };
         let init = self.n == 0;
         if init {
-            self.first_scales[..self.modes].copy_from_slice(first.scales);
+            self.first_scale = first.scale;
         }
-        if self.modes == 1 {
-            self.fold_modes::<T, J, P, 1>(profile, samples, images, init);
-        } else {
-            self.fold_modes::<T, J, P, 2>(profile, samples, images, init);
-        }
-        self.n += samples.len();
-    }
-
-    /// [`PixelSums::fold`] for `M` modes.
-    fn fold_modes<T: Sample, const J: usize, P: Channels<J>, const M: usize>(
-        &mut self,
-        profile: &P,
-        samples: &[ImageSample<'_, T>],
-        images: &[P::Image],
-        init: bool,
-    ) {
-        assert_eq!(
-            self.fields,
-            Batch::<T, P, J, M>::FIELDS,
-            "the sums' layout is the profile's"
-        );
         let values: Vec<&[T]> = samples.iter().map(|s| s.values).collect();
-        let scales: Vec<[f64; M]> = samples
-            .iter()
-            .map(|s| std::array::from_fn(|m| s.scales[m]))
-            .collect();
+        let scales: Vec<f64> = samples.iter().map(|s| s.scale).collect();
         let batch = Batch {
             profile,
             values: &values,
             scales: &scales,
             images,
             pixels: self.pixels,
-            first_scales: std::array::from_fn(|m| self.first_scales[m]),
+            first_scale: self.first_scale,
             init,
         };
         self.data
             .par_chunks_mut(self.fields * LANES * TASK_TILES)
             .enumerate()
             .for_each(|(k, sums)| batch.fold_task(k * TASK_TILES, sums));
+        self.n += samples.len();
     }
 
-    /// `f(the pixel's sums for mode, its Σc and Σc²)` for every pixel, in parallel (the
+    /// `f(the pixel's Σd, Σd², Σd·c…, its Σc and Σc²)` for every pixel, in parallel (the
     /// second slice is empty for a profile shared by all pixels).
-    ///
-    /// # Panics
-    /// When `mode` is not one of the modes.
-    fn map_pixels<R: Send>(&self, mode: usize, f: impl Fn(&[f64], &[f64]) -> R + Sync) -> Vec<R> {
-        assert!(mode < self.modes, "mode {mode} of {}", self.modes);
-        let per_mode = 2 + self.channels;
-        let (mode_sums, profile_sums) = (1 + mode * per_mode, 1 + self.modes * per_mode);
+    fn map_pixels<R: Send>(&self, f: impl Fn(&[f64], &[f64]) -> R + Sync) -> Vec<R> {
+        let (shifted, per_pixel) = (1..3 + self.channels, 3 + self.channels..self.fields);
         let tile_len = self.fields * LANES;
         (0..self.pixels)
             .into_par_iter()
@@ -787,30 +760,27 @@ impl PixelSums {
                 for (v, field) in s.iter_mut().zip(tile[p % LANES..].iter().step_by(LANES)) {
                     *v = *field;
                 }
-                f(
-                    &s[mode_sums..mode_sums + per_mode],
-                    &s[profile_sums..self.fields],
-                )
+                f(&s[shifted.clone()], &s[per_pixel.clone()])
             })
             .collect()
     }
 }
 
-/// One batch of images being folded into [`PixelSums`], for `M` modes.
-struct Batch<'a, T, P: Channels<J>, const J: usize, const M: usize> {
+/// One batch of images being folded into [`PixelSums`].
+struct Batch<'a, T, P: Channels<J>, const J: usize> {
     profile: &'a P,
     values: &'a [&'a [T]],
-    scales: &'a [[f64; M]],
+    scales: &'a [f64],
     images: &'a [P::Image],
     pixels: usize,
-    first_scales: [f64; M],
+    first_scale: f64,
     /// Whether this is the first batch (its first image sets x₀).
     init: bool,
 }
 
-impl<T: Sample, P: Channels<J>, const J: usize, const M: usize> Batch<'_, T, P, J, M> {
+impl<T: Sample, P: Channels<J>, const J: usize> Batch<'_, T, P, J> {
     /// Sums per pixel ([`PixelSums`]).
-    const FIELDS: usize = 1 + M * (2 + J) + if P::PER_PIXEL { 2 } else { 0 };
+    const FIELDS: usize = 3 + J + if P::PER_PIXEL { 2 } else { 0 };
 
     /// Folds the batch into `sums`, whole tiles from tile `first_tile` on, with AVX2 and FMA
     /// when the CPU has them.
@@ -869,34 +839,29 @@ impl<T: Sample, P: Channels<J>, const J: usize, const M: usize> Batch<'_, T, P, 
         if self.init {
             x0.copy_from_slice(&load(self.values[0]));
         }
-        let shift: [[f64; LANES]; M] =
-            std::array::from_fn(|m| std::array::from_fn(|i| x0[i] * self.first_scales[m]));
+        let shift: [f64; LANES] = std::array::from_fn(|i| x0[i] * self.first_scale);
         let field = |f: usize| -> [f64; LANES] {
             sums[f * LANES..(f + 1) * LANES].try_into().expect("a tile")
         };
-        let per_mode = 2 + J;
-        let mut sx: [[f64; LANES]; M] = std::array::from_fn(|m| field(m * per_mode));
-        let mut sxx: [[f64; LANES]; M] = std::array::from_fn(|m| field(m * per_mode + 1));
-        let mut sxc: [[[f64; LANES]; J]; M] =
-            std::array::from_fn(|m| std::array::from_fn(|j| field(m * per_mode + 2 + j)));
-        let profile_at = M * per_mode;
+        let mut sx = field(0);
+        let mut sxx = field(1);
+        let mut sxc: [[f64; LANES]; J] = std::array::from_fn(|j| field(2 + j));
+        let profile_at = 2 + J;
         let (mut sc, mut scc) = if P::PER_PIXEL {
             (field(profile_at), field(profile_at + 1))
         } else {
             ([0.0; LANES], [0.0; LANES])
         };
         let context = self.profile.tile(p0);
-        for ((values, scales), image) in self.values.iter().zip(self.scales).zip(self.images) {
+        for ((values, &scale), image) in self.values.iter().zip(self.scales).zip(self.images) {
             let x = load(values);
             let c = self.profile.channels(&context, image);
-            for m in 0..M {
-                for i in 0..LANES {
-                    let d = mul_add::<FUSED>(x[i], scales[m], -shift[m][i]);
-                    sx[m][i] += d;
-                    sxx[m][i] = mul_add::<FUSED>(d, d, sxx[m][i]);
-                    for j in 0..J {
-                        sxc[m][j][i] = mul_add::<FUSED>(d, c[j][i], sxc[m][j][i]);
-                    }
+            for i in 0..LANES {
+                let d = mul_add::<FUSED>(x[i], scale, -shift[i]);
+                sx[i] += d;
+                sxx[i] = mul_add::<FUSED>(d, d, sxx[i]);
+                for j in 0..J {
+                    sxc[j][i] = mul_add::<FUSED>(d, c[j][i], sxc[j][i]);
                 }
             }
             if P::PER_PIXEL {
@@ -909,12 +874,10 @@ impl<T: Sample, P: Channels<J>, const J: usize, const M: usize> Batch<'_, T, P, 
         let mut store = |f: usize, v: &[f64; LANES]| {
             sums[f * LANES..(f + 1) * LANES].copy_from_slice(v);
         };
-        for m in 0..M {
-            store(m * per_mode, &sx[m]);
-            store(m * per_mode + 1, &sxx[m]);
-            for (j, sum) in sxc[m].iter().enumerate() {
-                store(m * per_mode + 2 + j, sum);
-            }
+        store(0, &sx);
+        store(1, &sxx);
+        for (j, sum) in sxc.iter().enumerate() {
+            store(2 + j, sum);
         }
         if P::PER_PIXEL {
             store(profile_at, &sc);
@@ -924,23 +887,23 @@ impl<T: Sample, P: Channels<J>, const J: usize, const M: usize> Batch<'_, T, P, 
 }
 
 /// Streaming Pearson's r (eq. 27) of every pixel against a profile shared by all pixels (one
-/// value per image), for `modes` (1 or 2) scalings of the images at once.
+/// value per image).
 ///
 /// ```
 /// use sitecast_visibility::lambertian::{ImageSample, ScalarPearson};
-/// let mut acc = ScalarPearson::new(2, 1);
+/// let mut acc = ScalarPearson::new(2);
 /// for (t, y) in [1.0, 2.0, 3.0, 5.0].into_iter().enumerate() {
 ///     // Pixel 0 follows the profile, pixel 1 does not.
 ///     let x = [2.0 * y as f32 + 1.0, [0.0, 1.0, 1.0, 0.0][t]];
-///     acc.push_batch(&[(ImageSample { values: &x, scales: &[1.0] }, y)]);
+///     acc.push_batch(&[(ImageSample { values: &x, scale: 1.0 }, y)]);
 /// }
-/// let r = acc.r(0);
+/// let r = acc.r();
 /// assert!((r[0] - 1.0).abs() < 1e-6);
 /// assert!(r[1].abs() < 0.5);
 /// ```
 #[derive(Debug, Clone)]
 pub struct ScalarPearson {
-    /// Per pixel, per mode: Σd, Σd², Σd·e, with e = y − y₀.
+    /// Per pixel: Σd, Σd², Σd·e, with e = y − y₀.
     sums: PixelSums,
     y0: f64,
     sy: f64,
@@ -948,13 +911,10 @@ pub struct ScalarPearson {
 }
 
 impl ScalarPearson {
-    /// Sums for `pixels` pixels and `modes` (1 or 2) scalings.
-    ///
-    /// # Panics
-    /// Unless `modes` is 1 or 2.
-    pub fn new(pixels: usize, modes: usize) -> Self {
+    /// Zero sums for `pixels` pixels.
+    pub fn new(pixels: usize) -> Self {
         Self {
-            sums: PixelSums::new(pixels, modes, 1, false),
+            sums: PixelSums::new(pixels, 1, false),
             y0: 0.0,
             sy: 0.0,
             syy: 0.0,
@@ -969,7 +929,7 @@ impl ScalarPearson {
     /// Folds in a batch of images with their profile values (in parallel over pixels).
     ///
     /// # Panics
-    /// When an image has the wrong number of pixels or scales.
+    /// When an image has the wrong number of pixels.
     pub fn push_batch<T: Sample>(&mut self, batch: &[(ImageSample<'_, T>, f64)]) {
         if let (0, Some((_, y))) = (self.sums.n, batch.first()) {
             self.y0 = *y;
@@ -990,36 +950,29 @@ impl ScalarPearson {
             && self.syy - self.sy * self.sy / n > 1e-12 * self.syy.max(f64::MIN_POSITIVE)
     }
 
-    /// r per pixel for mode `mode` (NaN where undefined).
-    ///
-    /// # Panics
-    /// When `mode` is not one of the modes.
-    pub fn r(&self, mode: usize) -> Vec<f32> {
+    /// r per pixel (NaN where undefined).
+    pub fn r(&self) -> Vec<f32> {
         let n = self.sums.n as f64;
-        self.sums.map_pixels(mode, |s, _| {
-            pearson_from_sums(n, s[0], s[1], s[2], self.sy, self.syy) as f32
-        })
+        self.sums
+            .map_pixels(|s, _| pearson_from_sums(n, s[0], s[1], s[2], self.sy, self.syy) as f32)
     }
 }
 
 /// Streaming Pearson's r of every pixel against its own profile from its surface normal
-/// (eq. 19 or 20 with the sun's direction), for `modes` (1 or 2) scalings of the images.
+/// (eq. 19 or 20 with the sun's direction).
 #[derive(Debug, Clone)]
 pub struct NormalsPearson {
     normals: Vec<[f32; 3]>,
     model: IlluminationModel,
-    /// Per pixel: per mode Σd, Σd², Σd·y; then Σy, Σy².
+    /// Per pixel: Σd, Σd², Σd·y, Σy, Σy².
     sums: PixelSums,
 }
 
 impl NormalsPearson {
-    /// Sums for the pixels of `normals` (NaN: no surface).
-    ///
-    /// # Panics
-    /// Unless `modes` is 1 or 2.
-    pub fn new(normals: Vec<[f32; 3]>, model: IlluminationModel, modes: usize) -> Self {
+    /// Zero sums for the pixels of `normals` (NaN: no surface).
+    pub fn new(normals: Vec<[f32; 3]>, model: IlluminationModel) -> Self {
         Self {
-            sums: PixelSums::new(normals.len(), modes, 1, true),
+            sums: PixelSums::new(normals.len(), 1, true),
             normals,
             model,
         }
@@ -1042,7 +995,7 @@ impl NormalsPearson {
     /// normalised to luminance — see [`lambertian_map`]).
     ///
     /// # Panics
-    /// When an image has the wrong number of pixels or scales.
+    /// When an image has the wrong number of pixels.
     pub fn push_batch<T: Sample>(&mut self, batch: &[(ImageSample<'_, T>, [f64; 3], f64)]) {
         let samples: Vec<ImageSample<T>> = batch.iter().map(|(s, _, _)| *s).collect();
         let images: Vec<([f64; 3], f64)> = batch.iter().map(|&(_, sun, l)| (sun, l)).collect();
@@ -1053,15 +1006,12 @@ impl NormalsPearson {
         self.sums.fold(&profile, &samples, &images);
     }
 
-    /// r per pixel for `mode`, NaN where undefined (no normal, constant series).
-    ///
-    /// # Panics
-    /// When `mode` is not one of the modes.
-    pub fn r(&self, mode: usize) -> Vec<f32> {
+    /// r per pixel, NaN where undefined (no normal, constant series).
+    pub fn r(&self) -> Vec<f32> {
         let n = self.sums.n as f64;
-        let r = self.sums.map_pixels(mode, |s, y| {
-            pearson_from_sums(n, s[0], s[1], s[2], y[0], y[1]) as f32
-        });
+        let r = self
+            .sums
+            .map_pixels(|s, y| pearson_from_sums(n, s[0], s[1], s[2], y[0], y[1]) as f32);
         r.into_iter()
             .zip(&self.normals)
             .map(|(r, nrm)| if nrm[0].is_finite() { r } else { f32::NAN })
@@ -1071,7 +1021,7 @@ impl NormalsPearson {
     /// Pixels with a normal whose expected profile was constant over the images.
     pub fn constant_profiles(&self) -> usize {
         let n = self.sums.n as f64;
-        let constant = self.sums.map_pixels(0, |_, y| {
+        let constant = self.sums.map_pixels(|_, y| {
             let (sy, syy) = (y[0], y[1]);
             syy - sy * sy / n <= 1e-12 * syy.max(f64::MIN_POSITIVE)
         });
@@ -1084,10 +1034,10 @@ impl NormalsPearson {
 }
 
 /// Streaming least-squares fit of every pixel to eq. 25 with free amplitude and phase,
-/// `x ≈ a + b cos φt + c sin φt`, for `modes` (1 or 2) scalings of the images.
+/// `x ≈ a + b cos φt + c sin φt`.
 #[derive(Debug, Clone)]
 pub struct SinusoidFit {
-    /// Per pixel, per mode: Σd, Σd², Σd·cos, Σd·sin.
+    /// Per pixel: Σd, Σd², Σd·cos, Σd·sin.
     sums: PixelSums,
     /// Σ u uᵀ for u = [1, cos φt, sin φt], row-major.
     gram: [f64; 9],
@@ -1105,13 +1055,10 @@ pub struct PixelFit {
 }
 
 impl SinusoidFit {
-    /// Sums for `pixels` pixels and `modes` (1 or 2) scalings.
-    ///
-    /// # Panics
-    /// Unless `modes` is 1 or 2.
-    pub fn new(pixels: usize, modes: usize) -> Self {
+    /// Zero sums for `pixels` pixels.
+    pub fn new(pixels: usize) -> Self {
         Self {
-            sums: PixelSums::new(pixels, modes, 2, false),
+            sums: PixelSums::new(pixels, 2, false),
             gram: [0.0; 9],
         }
     }
@@ -1119,7 +1066,7 @@ impl SinusoidFit {
     /// Folds in a batch of images with the sun's hour angle φt (radians) at each.
     ///
     /// # Panics
-    /// When an image has the wrong number of pixels or scales.
+    /// When an image has the wrong number of pixels.
     pub fn push_batch<T: Sample>(&mut self, batch: &[(ImageSample<'_, T>, f64)]) {
         let samples: Vec<ImageSample<T>> = batch.iter().map(|(s, _)| *s).collect();
         let cs: Vec<(f64, f64)> = batch.iter().map(|(_, h)| (h.cos(), h.sin())).collect();
@@ -1170,37 +1117,30 @@ impl SinusoidFit {
         self.gram_inverse().is_some()
     }
 
-    /// The fit of every pixel for `mode` (NaN where undefined).
-    ///
-    /// # Panics
-    /// When `mode` is not one of the modes.
-    pub fn fits(&self, mode: usize) -> Vec<PixelFit> {
+    /// The fit of every pixel (NaN where undefined).
+    pub fn fits(&self) -> Vec<PixelFit> {
         let nan = PixelFit {
             r: f32::NAN,
             phase_rad: f32::NAN,
             amplitude: f32::NAN,
         };
-        self.map_fits(mode, nan, |r, beta| PixelFit {
+        self.map_fits(nan, |r, beta| PixelFit {
             r: r as f32,
             phase_rad: beta[2].atan2(beta[1]) as f32,
             amplitude: beta[1].hypot(beta[2]) as f32,
         })
     }
 
-    /// R alone of every pixel for `mode` (NaN where undefined): [`SinusoidFit::fits`]
-    /// without the phase and amplitude, which cost more than the fit.
-    ///
-    /// # Panics
-    /// When `mode` is not one of the modes.
-    pub fn r(&self, mode: usize) -> Vec<f32> {
-        self.map_fits(mode, f32::NAN, |r, _| r as f32)
+    /// R alone of every pixel (NaN where undefined): [`SinusoidFit::fits`] without the
+    /// phase and amplitude, which cost more than the fit.
+    pub fn r(&self) -> Vec<f32> {
+        self.map_fits(f32::NAN, |r, _| r as f32)
     }
 
     /// `f(R, [a, b, c])` of every pixel's fit for `mode`, `undefined` where there is none
     /// (hour angles that do not determine a sinusoid, a constant pixel).
     fn map_fits<R: Send + Sync + Clone>(
         &self,
-        mode: usize,
         undefined: R,
         f: impl Fn(f64, [f64; 3]) -> R + Sync,
     ) -> Vec<R> {
@@ -1208,7 +1148,7 @@ impl SinusoidFit {
             return vec![undefined; self.sums.pixels];
         };
         let n = self.sums.n as f64;
-        self.sums.map_pixels(mode, |s, _| {
+        self.sums.map_pixels(|s, _| {
             let b = [s[0], s[2], s[3]];
             let beta = [
                 inv[0] * b[0] + inv[1] * b[1] + inv[2] * b[2],
@@ -1464,20 +1404,12 @@ pub fn lambertian_map(
     }
 
     // 3. The correlation pass.
-    let modes = if options.compare_unnormalised && options.normalisation != Normalisation::None {
-        2
-    } else {
-        1
-    };
-    let mut acc = match &options.profile {
-        Profile::Luminance | Profile::SkyModel { .. } | Profile::Sinusoid => {
-            Accumulator::Scalar(ScalarPearson::new(pixels, modes))
-        }
-        Profile::AnyOrientation => Accumulator::Fit(SinusoidFit::new(pixels, modes)),
-        Profile::Normals { normals, model } => {
-            Accumulator::Normals(NormalsPearson::new(normals.clone(), *model, modes))
-        }
-    };
+    let comparison = (options.compare_unnormalised && options.normalisation != Normalisation::None)
+        .then(|| ComparisonRows::new(width, height));
+    let mut acc = Accumulator::new(&options.profile, pixels, None);
+    let mut acc_raw = comparison
+        .as_ref()
+        .map(|rows| Accumulator::new(&options.profile, rows.pixels(), Some(rows)));
     let total = clear.len();
     let mut used = Vec::with_capacity(total);
     let mut phase_suns: Vec<(SunPosition, f64)> = Vec::new();
@@ -1525,49 +1457,29 @@ pub fn lambertian_map(
                     Err(reason) => skipped.push(skip(c.row, reason)),
                 }
             }
-            let scales: Vec<[f64; 2]> = good
-                .iter()
-                .map(|(_, d)| {
-                    let unit = f64::from(d.image.unit());
-                    [unit / d.gain, unit]
-                })
-                .collect();
+            let candidates: Vec<&Candidate> = good.iter().map(|(c, _)| *c).collect();
             let samples: Vec<ImageSample<u16>> = good
                 .iter()
-                .zip(&scales)
-                .map(|((_, d), s)| ImageSample {
+                .map(|(_, d)| ImageSample {
                     values: &d.image.values,
-                    scales: &s[..modes],
+                    scale: f64::from(d.image.unit()) / d.gain,
                 })
                 .collect();
-            match &mut acc {
-                Accumulator::Scalar(a) => {
-                    let items: Vec<_> = samples
-                        .iter()
-                        .zip(&good)
-                        .map(|(s, (c, _))| (*s, c.expected.expect("scalar profile value")))
-                        .collect();
-                    a.push_batch(&items);
-                }
-                Accumulator::Fit(a) => {
-                    let items: Vec<_> = samples
-                        .iter()
-                        .zip(&good)
-                        .map(|(s, (c, _))| (*s, c.sun.expect("checked").hour_angle_rad))
-                        .collect();
-                    a.push_batch(&items);
-                }
-                Accumulator::Normals(a) => {
-                    let items: Vec<_> = samples
-                        .iter()
-                        .zip(&good)
-                        .map(|(s, (c, _))| {
-                            let sun = c.sun.expect("checked");
-                            (*s, sun.direction().to_enu(), daylight(&sun))
-                        })
-                        .collect();
-                    a.push_batch(&items);
-                }
+            acc.push_batch(&samples, &candidates, &daylight);
+            if let (Some(raw), Some(rows)) = (&mut acc_raw, &comparison) {
+                let gathered: Vec<Vec<u16>> = good
+                    .iter()
+                    .map(|(_, d)| rows.gather(&d.image.values))
+                    .collect();
+                let samples: Vec<ImageSample<u16>> = good
+                    .iter()
+                    .zip(&gathered)
+                    .map(|((_, d), values)| ImageSample {
+                        values,
+                        scale: f64::from(d.image.unit()),
+                    })
+                    .collect();
+                raw.push_batch(&samples, &candidates, &daylight);
             }
             for (c, d) in &good {
                 if let (Profile::AnyOrientation, Some(sun)) = (&options.profile, c.sun) {
@@ -1607,7 +1519,7 @@ pub fn lambertian_map(
 
     // 4. The maps.
     let mut constant_profile = 0;
-    let (mut r, mut r_raw, mut azimuth) = match &acc {
+    let (mut r, mut azimuth) = match &acc {
         Accumulator::Scalar(a) => {
             if !a.profile_varies() {
                 return Err(LambertianError::ConstantProfile {
@@ -1616,7 +1528,7 @@ pub fn lambertian_map(
                     reason: "the same expected value for every image".into(),
                 });
             }
-            (a.r(0), (modes == 2).then(|| a.r(1)), None)
+            (a.r(), None)
         }
         Accumulator::Fit(a) => {
             if !a.determined() {
@@ -1628,7 +1540,7 @@ pub fn lambertian_map(
                         .into(),
                 });
             }
-            let fits = a.fits(0);
+            let fits = a.fits();
             let lookup =
                 AzimuthLookup::new(&vertical_phase_table(&phase_suns, options.ambient_ratio));
             let azimuth: Vec<f32> = fits
@@ -1641,21 +1553,16 @@ pub fn lambertian_map(
                     }
                 })
                 .collect();
-            let r: Vec<f32> = fits.iter().map(|f| f.r).collect();
-            let raw = (modes == 2).then(|| a.r(1));
-            (r, raw, Some(azimuth))
+            (fits.iter().map(|f| f.r).collect(), Some(azimuth))
         }
         Accumulator::Normals(a) => {
             constant_profile = a.constant_profiles();
-            (a.r(0), (modes == 2).then(|| a.r(1)), None)
+            (a.r(), None)
         }
     };
     if let Some(mask) = &options.sky_mask {
         for (i, _) in mask.iter().enumerate().filter(|(_, &m)| m) {
             r[i] = f32::NAN;
-            if let Some(raw) = &mut r_raw {
-                raw[i] = f32::NAN;
-            }
             if let Some(az) = &mut azimuth {
                 az[i] = f32::NAN;
             }
@@ -1664,30 +1571,9 @@ pub fn lambertian_map(
     let threshold = options.threshold as f32;
     let valid = r.iter().filter(|v| v.is_finite()).count();
     let above = r.iter().filter(|&&v| v >= threshold).count();
-    let normalisation_effect = r_raw.as_ref().map(|raw| {
-        let mut compared = 0usize;
-        let mut sum = 0.0f64;
-        let mut max = 0.0f64;
-        for (a, b) in r.iter().zip(raw) {
-            if a.is_finite() && b.is_finite() {
-                let d = f64::from((a - b).abs());
-                compared += 1;
-                sum += d;
-                max = max.max(d);
-            }
-        }
-        NormalisationEffect {
-            pixels_compared: compared,
-            mean_abs_delta_r: if compared > 0 {
-                sum / compared as f64
-            } else {
-                f64::NAN
-            },
-            max_abs_delta_r: max,
-            above_threshold_normalised: above,
-            above_threshold_unnormalised: raw.iter().filter(|&&v| v >= threshold).count(),
-        }
-    });
+    let normalisation_effect = acc_raw
+        .zip(comparison)
+        .map(|(raw, rows)| rows.effect(&r, &raw.r(), threshold));
     timing.wall_s = started.elapsed().as_secs_f64();
     timing.images_per_s = used.len() as f64 / timing.wall_s.max(1e-9);
     Ok(LambertianResult {
@@ -1696,7 +1582,6 @@ pub fn lambertian_map(
             height,
             r,
             azimuth_deg: azimuth,
-            r_unnormalised: r_raw,
         },
         report: LambertianReport {
             profile: options.profile.name(),
@@ -1762,7 +1647,7 @@ pub struct PhaseEntry {
 /// angles do not determine a sinusoid; walls the sun never lights (constant profiles) are
 /// left out. `suns` holds each image's sun and daylight level.
 pub fn vertical_phase_table(suns: &[(SunPosition, f64)], ambient_ratio: f64) -> Vec<PhaseEntry> {
-    let mut fit = SinusoidFit::new(360, 1);
+    let mut fit = SinusoidFit::new(360);
     let entries: Vec<(f64, Direction)> = (0..360)
         .map(|a| {
             let az = f64::from(a).to_radians();
@@ -1781,7 +1666,7 @@ pub fn vertical_phase_table(suns: &[(SunPosition, f64)], ambient_ratio: f64) -> 
         fit.push_batch(&[(
             ImageSample {
                 values: &values,
-                scales: &[1.0],
+                scale: 1.0,
             },
             sun.hour_angle_rad,
         )]);
@@ -1789,7 +1674,7 @@ pub fn vertical_phase_table(suns: &[(SunPosition, f64)], ambient_ratio: f64) -> 
     if !fit.determined() {
         return Vec::new();
     }
-    fit.fits(0)
+    fit.fits()
         .into_iter()
         .zip(entries)
         .filter(|(f, _)| f.amplitude.is_finite())
@@ -1848,10 +1733,148 @@ impl AzimuthLookup {
     }
 }
 
+/// The accumulator of a profile.
 enum Accumulator {
     Scalar(ScalarPearson),
     Fit(SinusoidFit),
     Normals(NormalsPearson),
+}
+
+impl Accumulator {
+    /// Zero sums for `pixels` pixels: the whole image, or the comparison's `rows`.
+    fn new(profile: &Profile, pixels: usize, rows: Option<&ComparisonRows>) -> Self {
+        match profile {
+            Profile::Luminance | Profile::SkyModel { .. } | Profile::Sinusoid => {
+                Accumulator::Scalar(ScalarPearson::new(pixels))
+            }
+            Profile::AnyOrientation => Accumulator::Fit(SinusoidFit::new(pixels)),
+            Profile::Normals { normals, model } => {
+                let normals = match rows {
+                    Some(rows) => rows.gather(normals),
+                    None => normals.clone(),
+                };
+                Accumulator::Normals(NormalsPearson::new(normals, *model))
+            }
+        }
+    }
+
+    /// Folds in `samples`, the images of `candidates`; `daylight` is the level of the
+    /// expected profiles at a sun position ([`NormalsPearson::push_batch`]).
+    fn push_batch(
+        &mut self,
+        samples: &[ImageSample<'_, u16>],
+        candidates: &[&Candidate<'_>],
+        daylight: &dyn Fn(&SunPosition) -> f64,
+    ) {
+        let sun = |c: &Candidate| c.sun.expect("checked: the profile needs the site");
+        match self {
+            Accumulator::Scalar(a) => {
+                let items: Vec<_> = samples
+                    .iter()
+                    .zip(candidates)
+                    .map(|(s, c)| (*s, c.expected.expect("scalar profile value")))
+                    .collect();
+                a.push_batch(&items);
+            }
+            Accumulator::Fit(a) => {
+                let items: Vec<_> = samples
+                    .iter()
+                    .zip(candidates)
+                    .map(|(s, c)| (*s, sun(c).hour_angle_rad))
+                    .collect();
+                a.push_batch(&items);
+            }
+            Accumulator::Normals(a) => {
+                let items: Vec<_> = samples
+                    .iter()
+                    .zip(candidates)
+                    .map(|(s, c)| {
+                        let sun = sun(c);
+                        (*s, sun.direction().to_enu(), daylight(&sun))
+                    })
+                    .collect();
+                a.push_batch(&items);
+            }
+        }
+    }
+
+    /// r per pixel.
+    fn r(&self) -> Vec<f32> {
+        match self {
+            Accumulator::Scalar(a) => a.r(),
+            Accumulator::Fit(a) => a.r(),
+            Accumulator::Normals(a) => a.r(),
+        }
+    }
+}
+
+/// The image rows the map without normalisation is computed on, to measure the
+/// normalisation's effect ([`NormalisationEffect`]): every `step`-th row, `step` =
+/// ⌊height / 32⌋ clamped to 1–8, from row ⌊step / 2⌋ — an eighth of the pixels of any image
+/// at least 256 rows high (135 rows of a 1080-row image, 259 200 pixels: the mean |Δr| to
+/// well within 0.001), every row of a small one.
+struct ComparisonRows {
+    width: usize,
+    rows: Vec<usize>,
+    step: u32,
+}
+
+impl ComparisonRows {
+    fn new(width: u32, height: u32) -> Self {
+        let step = (height / 32).clamp(1, 8);
+        Self {
+            width: width as usize,
+            rows: (step / 2..height)
+                .step_by(step as usize)
+                .map(|y| y as usize)
+                .collect(),
+            step,
+        }
+    }
+
+    /// Pixels on the rows.
+    fn pixels(&self) -> usize {
+        self.rows.len() * self.width
+    }
+
+    /// The rows' values of a row-major image.
+    fn gather<T: Copy>(&self, image: &[T]) -> Vec<T> {
+        let mut out = Vec::with_capacity(self.pixels());
+        for &y in &self.rows {
+            out.extend_from_slice(&image[y * self.width..(y + 1) * self.width]);
+        }
+        out
+    }
+
+    /// The effect of the normalisation: the map `r` against `raw`, the rows' map without it.
+    fn effect(&self, r: &[f32], raw: &[f32], threshold: f32) -> NormalisationEffect {
+        let normalised = self.gather(r);
+        let (mut compared, mut sum, mut max) = (0usize, 0.0f64, 0.0f64);
+        let (mut above, mut above_raw) = (0, 0);
+        for (a, b) in normalised.iter().zip(raw) {
+            // Sky pixels are NaN in `r`: left out here.
+            if a.is_finite() && b.is_finite() {
+                let d = f64::from((a - b).abs());
+                compared += 1;
+                sum += d;
+                max = max.max(d);
+            }
+            above += usize::from(*a >= threshold);
+            above_raw += usize::from(a.is_finite() && *b >= threshold);
+        }
+        NormalisationEffect {
+            row_step: self.step,
+            pixels_compared: compared,
+            mean_abs_delta_r: if compared > 0 {
+                sum / compared as f64
+            } else {
+                f64::NAN
+            },
+            max_abs_delta_r: max,
+            above_threshold_normalised: above,
+            above_threshold_unnormalised: above_raw,
+        }
+    }
 }
 
 /// Images folded into the sums per pass over them: each tile of sums is loaded into
@@ -2130,26 +2153,26 @@ mod tests {
                     .collect()
             })
             .collect();
-        let mut acc = ScalarPearson::new(pixels, 2);
-        // Uneven batches, two modes (raw and × 0.5).
+        // Uneven batches, raw and × 0.5.
+        let [mut acc, mut halved] = [ScalarPearson::new(pixels), ScalarPearson::new(pixels)];
         let mut t = 0;
         for size in [1, 5, 13, 38] {
-            let batch: Vec<_> = (t..t + size)
-                .map(|i| {
-                    (
-                        ImageSample {
-                            values: &series[i],
-                            scales: &[1.0, 0.5],
-                        },
-                        ys[i],
-                    )
-                })
-                .collect();
-            acc.push_batch(&batch);
+            for (acc, scale) in [(&mut acc, 1.0), (&mut halved, 0.5)] {
+                let batch: Vec<_> = (t..t + size)
+                    .map(|i| {
+                        let sample = ImageSample {
+                            values: &series[i][..],
+                            scale,
+                        };
+                        (sample, ys[i])
+                    })
+                    .collect();
+                acc.push_batch(&batch);
+            }
             t += size;
         }
         assert_eq!(acc.count(), images);
-        let (r0, r1) = (acc.r(0), acc.r(1));
+        let (r0, r1) = (acc.r(), halved.r());
         let mut worst = 0.0f64;
         for p in 0..pixels {
             let x: Vec<f64> = series.iter().map(|s| f64::from(s[p])).collect();
@@ -2161,17 +2184,17 @@ mod tests {
         assert!(worst < 1e-6, "largest difference {worst:e}");
         // A constant pixel and a constant profile give NaN.
         let flat = vec![7.0f32; 3];
-        let mut acc = ScalarPearson::new(3, 1);
+        let mut acc = ScalarPearson::new(3);
         for y in [1.0, 2.0, 4.0] {
             acc.push_batch(&[(
                 ImageSample {
                     values: &flat,
-                    scales: &[1.0],
+                    scale: 1.0,
                 },
                 y,
             )]);
         }
-        assert!(acc.r(0).iter().all(|r| r.is_nan()));
+        assert!(acc.r().iter().all(|r| r.is_nan()));
         assert!(acc.profile_varies());
     }
 
@@ -2180,7 +2203,7 @@ mod tests {
         // 16-bit levels around 50 000 varying by a few hundred, a first image 5000 levels
         // brighter than the rest (the shift K is then far from the mean), a partial last
         // tile and uneven batches: r from the streamed sums, before rounding to f32, is the
-        // two-pass r to 1e-12 in both modes.
+        // two-pass r to 1e-12, with scales varying from image to image and with one scale.
         let mut rng = ChaCha8Rng::seed_from_u64(12);
         let (pixels, images) = (4099, 200);
         let values: Vec<Vec<u16>> = (0..images)
@@ -2199,27 +2222,29 @@ mod tests {
         let scales: Vec<[f64; 2]> = (0..images)
             .map(|_| [rng.random_range(0.3..2.0) / 65535.0, 1.0 / 65535.0])
             .collect();
-        let mut acc = ScalarPearson::new(pixels, 2);
+        let mut accs = [ScalarPearson::new(pixels), ScalarPearson::new(pixels)];
         let mut t = 0;
         for size in [1, 7, 16, 64, 112] {
-            let batch: Vec<_> = (t..t + size)
-                .map(|i| {
-                    let sample = ImageSample {
-                        values: &values[i][..],
-                        scales: &scales[i][..],
-                    };
-                    (sample, ys[i])
-                })
-                .collect();
-            acc.push_batch(&batch);
+            for (mode, acc) in accs.iter_mut().enumerate() {
+                let batch: Vec<_> = (t..t + size)
+                    .map(|i| {
+                        let sample = ImageSample {
+                            values: &values[i][..],
+                            scale: scales[i][mode],
+                        };
+                        (sample, ys[i])
+                    })
+                    .collect();
+                acc.push_batch(&batch);
+            }
             t += size;
         }
-        assert_eq!(acc.count(), images);
         let n = images as f64;
-        for mode in [0, 1] {
-            let r = acc.sums.map_pixels(mode, |s, _| {
-                pearson_from_sums(n, s[0], s[1], s[2], acc.sy, acc.syy)
-            });
+        for (mode, acc) in accs.iter().enumerate() {
+            assert_eq!(acc.count(), images);
+            let r = acc
+                .sums
+                .map_pixels(|s, _| pearson_from_sums(n, s[0], s[1], s[2], acc.sy, acc.syy));
             for (p, r) in r.iter().enumerate() {
                 let x: Vec<f64> = (0..images)
                     .map(|t| f64::from(values[t][p]) * scales[t][mode])
@@ -2259,7 +2284,7 @@ mod tests {
         // and a noise pixel.
         let walls = [110.0f64, 180.0, 250.0];
         let hs: Vec<f64> = (0..60).map(|i| -1.3 + 2.6 * f64::from(i) / 59.0).collect();
-        let mut fit = SinusoidFit::new(4, 1);
+        let mut fit = SinusoidFit::new(4);
         for &h in &hs {
             let gain = rng.random_range(0.5..2.0);
             let mut x: Vec<f32> = walls
@@ -2276,12 +2301,12 @@ mod tests {
             fit.push_batch(&[(
                 ImageSample {
                     values: &scaled,
-                    scales: &[1.0 / gain],
+                    scale: 1.0 / gain,
                 },
                 h,
             )]);
         }
-        let fits = fit.fits(0);
+        let fits = fit.fits();
         for (k, &az) in walls.iter().enumerate() {
             let f = fits[k];
             assert!(f.r > 0.99, "{az}: R = {}", f.r);
@@ -2314,7 +2339,7 @@ mod tests {
         let table = vertical_phase_table(&with_level, 0.2);
         assert!(table.len() > 200 && table.len() < 360, "{}", table.len()); // walls the sun never lights are left out
         let walls: Vec<f64> = (0..9).map(|k| 100.0 + 20.0 * f64::from(k)).collect();
-        let mut fit = SinusoidFit::new(walls.len(), 1);
+        let mut fit = SinusoidFit::new(walls.len());
         for sun in &suns {
             let x: Vec<f32> = walls
                 .iter()
@@ -2326,14 +2351,14 @@ mod tests {
             fit.push_batch(&[(
                 ImageSample {
                     values: &x,
-                    scales: &[1.0],
+                    scale: 1.0,
                 },
                 sun.hour_angle_rad,
             )]);
         }
         let lookup = AzimuthLookup::new(&table);
         let mut analytic_worst = 0.0f64;
-        for (f, az) in fit.fits(0).iter().zip(&walls) {
+        for (f, az) in fit.fits().iter().zip(&walls) {
             let phase = f64::from(f.phase_rad);
             let back = azimuth_from_phase(&table, phase).to_degrees();
             assert!((back - az).abs() <= 1.5, "{az}: table gives {back}");
@@ -2378,6 +2403,114 @@ mod tests {
     }
 
     #[test]
+    fn comparison_rows_are_every_few_rows_from_the_middle_of_the_first_step() {
+        for ((w, h), step, count, first) in [
+            ((1920, 1080), 8, 135, 4),
+            ((640, 360), 8, 45, 4),
+            ((426, 240), 7, 34, 3),
+            ((64, 70), 2, 35, 1),
+            ((2, 2), 1, 2, 0),
+        ] {
+            let rows = ComparisonRows::new(w, h);
+            assert_eq!(
+                (rows.step, rows.rows.len(), rows.rows[0]),
+                (step, count, first),
+                "{w}×{h}"
+            );
+            assert_eq!(rows.pixels(), count * w as usize);
+            assert!(rows.rows.windows(2).all(|p| p[1] - p[0] == step as usize));
+            assert!(*rows.rows.last().unwrap() < h as usize);
+        }
+    }
+
+    /// The map without normalisation computed on every other row of a 70-row series is the
+    /// `--normalise none` map on those rows, and the effect compares it with the normalised
+    /// map there.
+    #[test]
+    fn the_normalisation_effect_is_the_unnormalised_map_on_the_compared_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (6u32, 70u32);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut csv = String::from("file,time\n");
+        for t in 0..30 {
+            let light = 0.5 + 0.4 * (t as f64 / 29.0 * PI).sin();
+            let gain = rng.random_range(0.5..1.0);
+            let img: Vec<u8> = (0..w * h)
+                .map(|p| {
+                    // Row 0 is sky; column 0 follows the light, the others are noisy.
+                    let v = if p < w {
+                        0.9
+                    } else if p % w == 0 {
+                        0.3 * light
+                    } else {
+                        0.1 + 0.6 * rng.random_range(0.0..1.0) * light
+                    };
+                    (v * gain * 255.0).round() as u8
+                })
+                .collect();
+            let name = format!("i{t:02}.png");
+            image::GrayImage::from_raw(w, h, img)
+                .unwrap()
+                .save(dir.path().join(&name))
+                .unwrap();
+            csv.push_str(&format!(
+                "{name},2024-03-20T{:02}:{:02}:00Z\n",
+                7 + t / 3,
+                t % 3 * 20
+            ));
+        }
+        std::fs::write(dir.path().join("index.csv"), &csv).unwrap();
+        let index = SeriesIndex::read(&dir.path().join("index.csv"), dir.path()).unwrap();
+        let mut options = LambertianOptions::new(Profile::Sinusoid);
+        options.site = Some(Site::new(48.77, 2.01, 100.0).unwrap());
+        options.clear_sky = ClearSkyRule::All;
+        let sky: Vec<bool> = (0..w * h).map(|p| p < w).collect();
+        options.sky_mask = Some(sky.clone());
+        options.normalisation = Normalisation::Sky(SkyReference {
+            pixels: sample_pixels(&sky, 100),
+            luminance: SkyLuminance::Uniform,
+        });
+        let normalised = lambertian_map(&index, w, h, &options, &mut |_, _, _| {}).unwrap();
+        options.normalisation = Normalisation::None;
+        let raw = lambertian_map(&index, w, h, &options, &mut |_, _, _| {}).unwrap();
+        assert!(raw.report.normalisation_effect.is_none());
+        let effect = normalised.report.normalisation_effect.unwrap();
+        let rows = ComparisonRows::new(w, h);
+        assert_eq!(effect.row_step, 2);
+        let (a, b) = (rows.gather(&normalised.map.r), rows.gather(&raw.map.r));
+        let pairs: Vec<(f32, f32)> = a
+            .into_iter()
+            .zip(b)
+            .filter(|(a, b)| a.is_finite() && b.is_finite())
+            .collect();
+        assert_eq!(effect.pixels_compared, pairs.len());
+        assert_eq!(
+            pairs.len(),
+            35 * w as usize,
+            "row 0, the sky, is not sampled"
+        );
+        let mean = pairs
+            .iter()
+            .map(|(a, b)| f64::from((a - b).abs()))
+            .sum::<f64>()
+            / pairs.len() as f64;
+        assert!(
+            (effect.mean_abs_delta_r - mean).abs() < 1e-6,
+            "{effect:?} vs {mean}"
+        );
+        let above = |v: &[(f32, f32)], raw: bool| {
+            v.iter()
+                .filter(|(a, b)| if raw { *b } else { *a } >= 0.9)
+                .count()
+        };
+        assert_eq!(effect.above_threshold_normalised, above(&pairs, false));
+        assert_eq!(effect.above_threshold_unnormalised, above(&pairs, true));
+        // The sky divides the gain out: column 0 correlates once normalised.
+        assert!(effect.above_threshold_normalised >= 30, "{effect:?}");
+        assert!(effect.above_threshold_unnormalised < effect.above_threshold_normalised);
+    }
+
+    #[test]
     fn sky_normalisation_removes_a_per_image_gain_for_the_luminance_profile() {
         let dir = tempfile::tempdir().unwrap();
         let (index, _) = gain_series(dir.path(), 24);
@@ -2390,17 +2523,14 @@ mod tests {
         options.clear_sky = ClearSkyRule::All;
         let result = lambertian_map(&index, 2, 2, &options, &mut |_, _, _| {}).unwrap();
         let r = &result.map.r;
-        let raw = result.map.r_unnormalised.as_ref().unwrap();
         // 16-bit quantisation only: r = 1 to 1e-4.
         assert!(r[0] > 0.9999, "normalised r = {}", r[0]);
-        assert!(
-            raw[0] < 0.9,
-            "the gain hides the correlation: raw r = {}",
-            raw[0]
-        );
         assert!(r[1].abs() < 0.6);
         assert!(r[2].is_nan() && r[3].is_nan(), "sky pixels get no value");
+        // Two rows: both compared, and the gain hides the correlation without the
+        // normalisation.
         let effect = result.report.normalisation_effect.unwrap();
+        assert_eq!(effect.row_step, 1);
         assert_eq!(effect.pixels_compared, 2);
         assert_eq!(effect.above_threshold_normalised, 1);
         assert_eq!(effect.above_threshold_unnormalised, 0);
