@@ -27,8 +27,8 @@ use sitecast_visibility::raster::{grid_to_true_north, preview_png, read_normals}
 use sitecast_visibility::{
     format_sun_csv_row, format_time, lambertian_map, parse_time, parse_times_list, sun_position,
     Atmosphere, CameraAdaptation, ClearSkyMethod, ClearSkyRule, Direction, IlluminationModel,
-    LambertianOptions, Normalisation, PerezParameters, Profile, SeriesIndex, Site, SkyLuminance,
-    SkyReference, SunOptions, PAPER_SKY_ELEMENT, SUN_CSV_HEADER,
+    LambertianOptions, MeterCheck, Normalisation, PerezParameters, Profile, SeriesIndex, Site,
+    SkyLuminance, SkyReference, SunOptions, PAPER_SKY_ELEMENT, SUN_CSV_HEADER,
 };
 
 use crate::failure::Failure;
@@ -260,9 +260,16 @@ pub struct LambertianArgs {
     /// Site elevation above sea level, metres (default: the pose's height, else 0).
     #[arg(long, allow_negative_numbers = true)]
     elevation: Option<f64>,
-    /// Sky element of --profile sky-model: azimuth,elevation in degrees.
+    /// Sky element of --profile sky-model, and the one the luminance meter of the index's
+    /// luminance_cd_m2 looks at: azimuth,elevation in degrees (default: north, 40° up).
     #[arg(long, value_name = "AZ,EL", value_delimiter = ',')]
     sky_element: Option<Vec<f64>>,
+    /// Where luminance_cd_m2 is used (--profile luminance, --sky-reference luminance) and the
+    /// site is known, clear-sky images whose reading disagrees with the clear-sky model of
+    /// --sky-element by more than this (|ln(reading/model) − its median|: a cloud on the
+    /// meter's element) are left out; 0 keeps them all.
+    #[arg(long, default_value_t = MeterCheck::DEFAULT_TOLERANCE)]
+    meter_tolerance: f64,
     /// Perez coefficients a,b,c,d,e (default: the paper's clear sky; write
     /// --perez=-1,-0.32,10,-3,0.45 with the '=' when the first is negative).
     #[arg(
@@ -321,7 +328,7 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
         Some(v) => {
             if v.len() != 5 || v.iter().any(|x| !x.is_finite()) {
                 return Err(Failure::usage(format!(
-                    "--perez {v:?}: expected five finite coefficients a,b,c,d,e (write                      --perez=-1,-0.32,10,-3,0.45 when the first is negative)"
+                    "--perez {v:?}: expected five finite coefficients a,b,c,d,e (write --perez=-1,-0.32,10,-3,0.45 when the first is negative)"
                 )));
             }
             PerezParameters {
@@ -334,27 +341,25 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
         }
         None => PerezParameters::CLEAR_SKY,
     };
+    let element = match &args.sky_element {
+        Some(v) => {
+            let &[az, el] = &v[..] else {
+                return Err(Failure::usage(format!(
+                    "--sky-element {v:?}: expected azimuth,elevation in degrees"
+                )));
+            };
+            if !(az.is_finite() && el.is_finite() && (0.0..=90.0).contains(&el)) {
+                return Err(Failure::usage(format!(
+                    "--sky-element {az},{el}: azimuth and an elevation in [0, 90] degrees"
+                )));
+            }
+            Direction::from_deg(az.rem_euclid(360.0), el)
+        }
+        None => PAPER_SKY_ELEMENT,
+    };
     let profile = match args.profile {
         ProfileName::Luminance => Profile::Luminance,
-        ProfileName::SkyModel => {
-            let element = match &args.sky_element {
-                Some(v) => {
-                    let &[az, el] = &v[..] else {
-                        return Err(Failure::usage(format!(
-                            "--sky-element {v:?}: expected azimuth,elevation in degrees"
-                        )));
-                    };
-                    if !(az.is_finite() && el.is_finite() && (0.0..=90.0).contains(&el)) {
-                        return Err(Failure::usage(format!(
-                            "--sky-element {az},{el}: azimuth and an elevation in [0, 90] degrees"
-                        )));
-                    }
-                    Direction::from_deg(az.rem_euclid(360.0), el)
-                }
-                None => PAPER_SKY_ELEMENT,
-            };
-            Profile::SkyModel { element, perez }
-        }
+        ProfileName::SkyModel => Profile::SkyModel { element, perez },
         ProfileName::Sinusoid => Profile::Sinusoid,
         ProfileName::AnyOrientation => Profile::AnyOrientation,
         ProfileName::Normals => {
@@ -465,6 +470,11 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
     options.clear_visibility_m = args.clear_visibility;
     options.contrast_fraction = args.contrast_fraction;
     options.ambient_ratio = args.ambient_ratio;
+    options.meter_check = Some(MeterCheck {
+        element,
+        perez,
+        tolerance: args.meter_tolerance,
+    });
 
     let mut bar: Option<(Pass, indicatif::ProgressBar)> = None;
     let mut progress = |pass: Pass, done: usize, total: usize| {
@@ -788,11 +798,19 @@ fn summary_json(
             "effect": effect,
         },
         "clear_sky": clear,
+        "luminance_check": r.meter_check.as_ref().map(|m| json!({
+            "sky_element": {"azimuth_deg": m.check.element.azimuth_deg(), "elevation_deg": m.check.element.elevation_deg()},
+            "tolerance": m.check.tolerance,
+            "checked": m.checked,
+            "median_ratio_reading_to_model": m.median_ratio,
+            "left_out": m.rejected.iter().map(|(line, file, dq)| json!({"line": line, "file": file, "log_ratio_from_median": dq})).collect::<Vec<_>>(),
+        })),
         "rows": {
             "in_index": index.rows.len() + index.skipped.len(),
             "usable": r.rows,
             "low_sun": r.low_sun,
             "not_clear": r.not_clear,
+            "meter_disagrees": r.meter_check.as_ref().map_or(0, |m| m.rejected.len()),
             "skipped": r.skipped.len(),
             "used": r.images.len(),
         },
@@ -835,6 +853,24 @@ fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &Out
         r.low_sun,
         r.not_clear
     );
+    if let Some(m) = &r.meter_check {
+        let left_out: Vec<String> = m
+            .rejected
+            .iter()
+            .map(|(line, file, dq)| format!("{file} (line {line}, {:+.0} %)", 100.0 * dq.exp_m1()))
+            .collect();
+        println!(
+            "luminance_cd_m2 against the clear-sky model of the sky element: median ratio {:.3} \
+             over {} image(s); {} left out (off by more than {:.0} %, a cloud on the meter's \
+             element?){}{}",
+            m.median_ratio,
+            m.checked,
+            m.rejected.len(),
+            100.0 * m.check.tolerance.exp_m1(),
+            if left_out.is_empty() { "" } else { ": " },
+            left_out.join(", ")
+        );
+    }
     println!(
         "profile {}, normalisation {}: {} of {} valid pixels have r ≥ {} ({:.1} %)",
         r.profile,

@@ -138,6 +138,7 @@ pub struct LambertianSection {
     pub clear_sky: Value<String>,
     pub clear_visibility: Value<f64>,
     pub contrast_fraction: Value<f64>,
+    pub meter_tolerance: Value<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -499,6 +499,7 @@ fn plan_visibility(
             "contrast_fraction",
             &l.contrast_fraction,
         )
+        .opt("--meter-tolerance", "meter_tolerance", &l.meter_tolerance)
         .path("--out", &layout.lambertian());
     steps.push(Step {
         name: StepName::Lambertian,

@@ -269,7 +269,13 @@ fn issue6_lambertian_map_of_a_simulated_series_separates_specular_surfaces() {
         "depth", "--camera", &camera, "--scene", &scene, "--out", &depth, "-q"
     ));
     let (images, index) = (series.join("images"), series.join("index.csv"));
-    for profile in ["sinusoid", "any-orientation", "normals"] {
+    for profile in [
+        "luminance",
+        "sky-model",
+        "sinusoid",
+        "any-orientation",
+        "normals",
+    ] {
         let map = d.join(format!("lambertian-{profile}.tif"));
         let out = sitecast!(
             "visibility",
@@ -306,6 +312,15 @@ fn issue6_lambertian_map_of_a_simulated_series_separates_specular_surfaces() {
         // Measured at 640×360: precision 0.97–0.99, recall 0.91–0.99 by profile; windows and
         // metal roofs are what the map must reject.
         assert!(p > 0.93 && r > 0.8, "{profile}: precision {p}, recall {r}");
+        // The luminance profile checks the meter's readings against the clear sky (issue 6:
+        // clouds on its element had left it recall 0.18 on the bundled series).
+        let check = &summary["luminance_check"];
+        if profile == "luminance" {
+            assert!(check["checked"].as_u64().unwrap() > 20, "{check}");
+            assert!((check["median_ratio_reading_to_model"].as_f64().unwrap() - 1.0).abs() < 0.05);
+        } else {
+            assert!(check.is_null(), "{profile}: {check}");
+        }
     }
     let model = d.join("model.json");
     assert_success(&sitecast!(

@@ -295,10 +295,24 @@ fn simulate(root: &Path) -> Series {
     image::GrayImage::new(32, 24)
         .save(dir.join("small.png"))
         .unwrap();
-    csv.push_str("missing.png,2024-10-12T10:00:00Z,30000,5000,north\n");
+    // Their meter readings are the clear sky's, so that the luminance check keeps them.
+    let meter = |time: &str| {
+        let sun = sun_position(&site, &parse_time(time).unwrap(), &SunOptions::default()).unwrap();
+        sky_luminance_cd_m2(&perez, &sun.direction(), &PAPER_SKY_ELEMENT).unwrap()
+    };
+    let at = |h: u32| format!("2024-10-12T{h}:00:00Z");
+    csv.push_str(&format!("missing.png,{},30000,5000,north\n", at(10)));
     csv.push_str("img_000.png,2024-10-12T10:00:00,30000,5000,north\n");
-    csv.push_str("corrupt.png,2024-10-12T11:00:00Z,30000,5000,north\n");
-    csv.push_str("small.png,2024-10-12T12:00:00Z,30000,5000,north\n");
+    csv.push_str(&format!(
+        "corrupt.png,{},30000,{:.1},north\n",
+        at(11),
+        meter(&at(11))
+    ));
+    csv.push_str(&format!(
+        "small.png,{},30000,{:.1},north\n",
+        at(12),
+        meter(&at(12))
+    ));
     let index = dir.join("index.csv");
     std::fs::write(&index, csv).unwrap();
     Series {
@@ -513,6 +527,12 @@ fn issue6_lambertian_maps_of_a_simulated_series_separate_lambertian_surfaces() {
             summary["rows"]
         );
         assert_eq!(summary["rows"]["not_clear"], 8);
+        // The simulated meter reads the clear-sky model with 2 % noise: nothing left out.
+        if profile == "luminance" {
+            let check = &summary["luminance_check"];
+            assert_eq!(check["checked"], 42, "{check}");
+            assert_eq!(check["left_out"].as_array().unwrap().len(), 0, "{check}");
+        }
         assert_eq!(summary["images"].as_array().unwrap().len(), 40);
         assert_eq!(summary["skipped"].as_array().unwrap().len(), 4);
         assert_eq!(summary["site"]["source"], "camera pose");

@@ -69,7 +69,9 @@
 //! with a sky mask, those whose sky-to-ground contrast `(sky median − ground median) / sky
 //! median` is at least [`LambertianOptions::contrast_fraction`] (0.5) of the series' 90th
 //! percentile (fog and haze brighten the ground towards the sky; this costs one more
-//! decoding pass); else all of them, with a warning. No clear-sky image is an error.
+//! decoding pass); else all of them, with a warning. No clear-sky image is an error. Where
+//! the index's `luminance_cd_m2` is used, images whose reading disagrees with the clear sky
+//! (a cloud on the meter's element) are then left out ([`MeterCheck`]).
 
 use std::f64::consts::TAU;
 use std::time::{Duration, Instant};
@@ -312,6 +314,48 @@ pub struct LambertianOptions {
     /// `c = E_a / E_d` of the walls in the `any-orientation` phase table
     /// ([`vertical_phase_table`]; default 0.2; `normals` takes its own from its model).
     pub ambient_ratio: f64,
+    /// The check of the index's `luminance_cd_m2` against the clear sky, for the profile
+    /// and the sky reference that use it (`None`: not checked).
+    pub meter_check: Option<MeterCheck>,
+}
+
+/// The luminance meter's readings checked against the clear-sky model: a meter sees one sky
+/// element, and a cloud crossing it raises the reading (by 15–35 % in the bundled series)
+/// while the scene's light hardly changes, which the `luminance` profile, correlating with
+/// the readings, cannot tell from the light of the day.
+///
+/// Over the clear-sky images with the sun known, `q = ln(L_index / L_model)` with `L_model`
+/// the Perez + Krochmann luminance of `element`; an image whose `|q − median q| >
+/// tolerance` is left out of the map (the median divides out the meter's calibration and
+/// the model's absolute level, so only the disagreement from image to image counts).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeterCheck {
+    /// The sky element the meter looks at.
+    pub element: Direction,
+    /// Perez's coefficients of the clear sky.
+    pub perez: PerezParameters,
+    /// Largest |q − median q| kept (default [`MeterCheck::DEFAULT_TOLERANCE`]).
+    pub tolerance: f64,
+}
+
+impl MeterCheck {
+    /// 0.12 (a factor e^0.12 = 1.13): on the bundled series, clear images without cloud on
+    /// the element disagree with the model by at most 6 % (the meter's 2 % noise and the
+    /// day's drift of the model), the two with a cloud on it by 15 % and 35 %.
+    pub const DEFAULT_TOLERANCE: f64 = 0.12;
+}
+
+/// What the meter check found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeterCheckReport {
+    /// The check.
+    pub check: MeterCheck,
+    /// Clear-sky images checked.
+    pub checked: usize,
+    /// `exp(median q)`: the meter's readings over the model's, typically.
+    pub median_ratio: f64,
+    /// The images left out: line, file and `q − median q`.
+    pub rejected: Vec<(usize, String, f64)>,
 }
 
 impl LambertianOptions {
@@ -331,6 +375,7 @@ impl LambertianOptions {
             compare_unnormalised: true,
             batch_size: 0,
             ambient_ratio: 0.2,
+            meter_check: None,
         }
     }
 }
@@ -398,6 +443,8 @@ pub struct LambertianReport {
     pub low_sun: usize,
     /// Daytime rows not chosen as clear-sky.
     pub not_clear: usize,
+    /// The check of the index's luminance, when made.
+    pub meter_check: Option<MeterCheckReport>,
     /// The images used, in index order.
     pub images: Vec<UsedImage>,
     /// Rows skipped: the index's own bad rows, then images that could not be used.
@@ -1379,6 +1426,37 @@ pub fn lambertian_map(
         };
     // Images that failed to decode during the contrast pass are counted as skipped.
     let not_clear = day_count - clear.len() - contrast_failures;
+    let uses_meter = options.profile == Profile::Luminance
+        || matches!(
+            &options.normalisation,
+            Normalisation::Sky(SkyReference {
+                luminance: SkyLuminance::IndexColumn,
+                ..
+            })
+        );
+    let (clear, meter_check) = match &options.meter_check {
+        Some(check) if uses_meter && options.site.is_some() => {
+            let (kept, report) = check_meter(check, clear);
+            if report.rejected.len() * 4 > report.checked {
+                warnings.push(format!(
+                    "the luminance check left out {} of {} clear-sky images: the clear-sky \
+                     model may not fit this sky or this meter (a tolerance of 0 turns the \
+                     check off)",
+                    report.rejected.len(),
+                    report.checked
+                ));
+            }
+            (kept, Some(report))
+        }
+        Some(_) if uses_meter => {
+            warnings.push(
+                "luminance_cd_m2 not checked against the clear sky: the site is not known"
+                    .to_string(),
+            );
+            (clear, None)
+        }
+        _ => (clear, None),
+    };
     let describe_counts = || {
         format!(
             "{} usable row(s) in the index ({} skipped), {} with the sun ≥ {}° up{}, {} \
@@ -1591,6 +1669,7 @@ pub fn lambertian_map(
             rows: index.rows.len(),
             low_sun,
             not_clear,
+            meter_check,
             images: used,
             skipped,
             threshold: options.threshold,
@@ -1608,6 +1687,41 @@ pub fn lambertian_map(
             warnings,
         },
     })
+}
+
+/// Leaves out of `clear` the images whose luminance reading disagrees with the clear sky
+/// ([`MeterCheck`]); images without a reading or a model value are kept.
+fn check_meter<'a>(
+    check: &MeterCheck,
+    clear: Vec<Candidate<'a>>,
+) -> (Vec<Candidate<'a>>, MeterCheckReport) {
+    let q = |c: &Candidate| -> Option<f64> {
+        let reading = c.row.luminance_cd_m2.filter(|l| *l > 0.0)?;
+        let model = sky_luminance_cd_m2(&check.perez, &c.sun?.direction(), &check.element)
+            .filter(|l| *l > 0.0)?;
+        Some((reading / model).ln())
+    };
+    let qs: Vec<Option<f64>> = clear.iter().map(q).collect();
+    let mut values: Vec<f64> = qs.iter().flatten().copied().collect();
+    values.sort_by(f64::total_cmp);
+    let median = percentile(&values, 0.5);
+    let mut rejected = Vec::new();
+    let mut kept = Vec::with_capacity(clear.len());
+    for (c, q) in clear.into_iter().zip(qs) {
+        match q {
+            Some(q) if check.tolerance > 0.0 && (q - median).abs() > check.tolerance => {
+                rejected.push((c.row.line, c.row.file.clone(), q - median));
+            }
+            _ => kept.push(c),
+        }
+    }
+    let report = MeterCheckReport {
+        check: check.clone(),
+        checked: values.len(),
+        median_ratio: median.exp(),
+        rejected,
+    };
+    (kept, report)
 }
 
 /// The sky model whose diffuse horizontal illuminance scales the expected profiles, when
@@ -1930,6 +2044,14 @@ fn check_options(
             "contrast fraction {}: must be in (0, 1]",
             options.contrast_fraction
         ));
+    }
+    if let Some(check) = &options.meter_check {
+        if !(check.tolerance.is_finite() && check.tolerance >= 0.0) {
+            return bad(format!(
+                "luminance check tolerance {}: must be ≥ 0 (0 turns the check off)",
+                check.tolerance
+            ));
+        }
     }
     let index_name = index.source.display().to_string();
     if options.profile == Profile::Luminance && !index.columns.luminance_cd_m2 {
@@ -2508,6 +2630,71 @@ mod tests {
         // The sky divides the gain out: column 0 correlates once normalised.
         assert!(effect.above_threshold_normalised >= 30, "{effect:?}");
         assert!(effect.above_threshold_unnormalised < effect.above_threshold_normalised);
+    }
+
+    /// A meter reading 5 × the clear-sky model (its calibration, divided out by the median)
+    /// with one image 30 % brighter (a cloud on its element): the check leaves that image
+    /// out and the pixel lit by the clear sky correlates perfectly; without the check the
+    /// cloud costs the pixel its correlation.
+    #[test]
+    fn the_luminance_check_leaves_out_a_cloud_on_the_meter() {
+        let dir = tempfile::tempdir().unwrap();
+        let site = Site::new(48.77, 2.01, 100.0).unwrap();
+        let element = crate::PAPER_SKY_ELEMENT;
+        let perez = PerezParameters::CLEAR_SKY;
+        let mut csv = String::from("file,time,luminance_cd_m2\n");
+        for t in 0..16 {
+            let time = format!("2024-03-20T{:02}:{:02}:00Z", 7 + t / 2, t % 2 * 30);
+            let sun =
+                sun_position(&site, &parse_time(&time).unwrap(), &SunOptions::default()).unwrap();
+            let model = sky_luminance_cd_m2(&perez, &sun.direction(), &element).unwrap();
+            let cloud = if t == 7 { 1.3 } else { 1.0 };
+            let lit = (model / 4000.0 * 65535.0).round() as u16;
+            let img = vec![lit, 30_000 + 500 * (t % 3) as u16];
+            let name = format!("i{t:02}.png");
+            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(2, 1, img)
+                .unwrap()
+                .save(dir.path().join(&name))
+                .unwrap();
+            csv.push_str(&format!("{name},{time},{}\n", 5.0 * model * cloud));
+        }
+        std::fs::write(dir.path().join("index.csv"), csv).unwrap();
+        let index = SeriesIndex::read(&dir.path().join("index.csv"), dir.path()).unwrap();
+        let mut options = LambertianOptions::new(Profile::Luminance);
+        options.site = Some(site);
+        options.normalisation = Normalisation::None;
+        options.clear_sky = ClearSkyRule::All;
+        options.meter_check = Some(MeterCheck {
+            element,
+            perez,
+            tolerance: MeterCheck::DEFAULT_TOLERANCE,
+        });
+        let checked = lambertian_map(&index, 2, 1, &options, &mut |_, _, _| {}).unwrap();
+        let report = checked.report.meter_check.as_ref().unwrap();
+        assert_eq!(report.checked, 16);
+        assert!((report.median_ratio - 5.0).abs() < 1e-9, "{report:?}");
+        assert_eq!(report.rejected.len(), 1, "{report:?}");
+        let (line, file, dq) = &report.rejected[0];
+        assert_eq!((*line, file.as_str()), (9, "i07.png"));
+        assert!((dq - 1.3f64.ln()).abs() < 1e-9);
+        assert_eq!(checked.report.images.len(), 15);
+        assert!(checked.map.r[0] > 0.9999, "r = {}", checked.map.r[0]);
+
+        options.meter_check.as_mut().unwrap().tolerance = 0.0;
+        let unchecked = lambertian_map(&index, 2, 1, &options, &mut |_, _, _| {}).unwrap();
+        assert!(unchecked
+            .report
+            .meter_check
+            .as_ref()
+            .unwrap()
+            .rejected
+            .is_empty());
+        assert_eq!(unchecked.report.images.len(), 16);
+        assert!(unchecked.map.r[0] < 0.99, "r = {}", unchecked.map.r[0]);
+
+        options.meter_check.as_mut().unwrap().tolerance = f64::NAN;
+        let e = lambertian_map(&index, 2, 1, &options, &mut |_, _, _| {}).unwrap_err();
+        assert!(e.to_string().contains("tolerance NaN"), "{e}");
     }
 
     #[test]

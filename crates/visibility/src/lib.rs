@@ -88,8 +88,8 @@ pub use direction::{Direction, EquatorialDirection};
 pub use error::{Result, TimesLineError, VisibilityError};
 pub use lambertian::{
     lambertian_map, ClearSkyMethod, ClearSkyRule, LambertianError, LambertianMap,
-    LambertianOptions, LambertianReport, LambertianResult, Normalisation, Profile, SkyLuminance,
-    SkyReference,
+    LambertianOptions, LambertianReport, LambertianResult, MeterCheck, MeterCheckReport,
+    Normalisation, Profile, SkyLuminance, SkyReference,
 };
 pub use lambertian_profiles::{
     direct_light_factor, lambertian_gray_level, lambertian_profile, north_sinusoid, pearson_r,
