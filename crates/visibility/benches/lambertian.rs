@@ -69,8 +69,16 @@ fn hash(mut x: u64) -> u64 {
 }
 
 /// Writes `n` images and their index (once; reused when present).
+/// `SITECAST_LAMBERTIAN_FORMAT`: `png` (8-bit grey, the default: the cheapest decoding, so
+/// the hardest case for the map) or `jpeg` (8-bit colour at quality 90, what cameras
+/// deliver).
+fn jpeg() -> bool {
+    std::env::var("SITECAST_LAMBERTIAN_FORMAT").as_deref() == Ok("jpeg")
+}
+
 fn series(n: usize) -> (PathBuf, PathBuf) {
-    let dir = std::env::temp_dir().join(format!("sitecast_lambertian_bench_{n}"));
+    let format = if jpeg() { "jpeg" } else { "png" };
+    let dir = std::env::temp_dir().join(format!("sitecast_lambertian_bench_{format}_{n}"));
     let index = dir.join("index.csv");
     if index.is_file() {
         return (dir, index);
@@ -94,7 +102,7 @@ fn series(n: usize) -> (PathBuf, PathBuf) {
             let day = i / 48;
             let minutes = 8 * 60 + (i % 48) * 10;
             (
-                format!("img_{i:04}.png"),
+                format!("img_{i:04}.{format}"),
                 format!(
                     "2024-03-{:02}T{:02}:{:02}:00Z",
                     10 + day % 18,
@@ -117,10 +125,23 @@ fn series(n: usize) -> (PathBuf, PathBuf) {
                 (luminance * gain * 230.0 + noise).clamp(0.0, 255.0) as u8
             })
             .collect();
-        image::GrayImage::from_raw(W, H, pixels)
-            .unwrap()
-            .save(dir.join(name))
-            .unwrap();
+        let grey = image::GrayImage::from_raw(W, H, pixels).unwrap();
+        if jpeg() {
+            // A colour cast per block so that the chroma is not empty.
+            let colour = image::RgbImage::from_fn(W, H, |x, y| {
+                let v = f32::from(grey.get_pixel(x, y)[0]);
+                let tint = (hash(u64::from(y / 8) << 20 | u64::from(x / 8)) % 3) as usize;
+                let mut rgb = [v; 3];
+                rgb[tint] = (v * 1.15).min(255.0);
+                image::Rgb(rgb.map(|c| c as u8))
+            });
+            let file = std::fs::File::create(dir.join(name)).unwrap();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(std::io::BufWriter::new(file), 90)
+                .encode_image(&colour)
+                .unwrap();
+        } else {
+            grey.save(dir.join(name)).unwrap();
+        }
     });
     for (name, time) in &names {
         csv.push_str(&format!("{name},{time},true\n"));
@@ -311,8 +332,9 @@ fn lambertian(c: &mut Criterion) {
     decode_rate(&index, n);
     let (decode, decode_cpu) = decode_rate(&index, n);
     println!(
-        "lambertian decode-only (baseline): {decode:.1} images/s, {:.1} ms CPU per image ({W}×{H} 8-bit grey PNG, {threads} threads)",
-        1e3 * decode_cpu
+        "lambertian decode-only (baseline): {decode:.1} images/s, {:.1} ms CPU per image ({W}×{H} {}, {threads} threads)",
+        1e3 * decode_cpu,
+        if jpeg() { "8-bit colour JPEG q90" } else { "8-bit grey PNG" }
     );
     let (read, read_cpu) = read_rate(&index, n, &|path| {
         read_luminance(path, Some((W, H))).unwrap().values[0] as u8

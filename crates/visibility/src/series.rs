@@ -22,7 +22,9 @@
 //! applied to the stored code values as they are — "linear-ish": no sRGB or gamma curve is
 //! undone, because a camera's real response is unknown and the paper's sensor model (eq. 17)
 //! takes it as linear. Pearson's r is unchanged by the gain and offset of an affine
-//! response, not by its curvature. Alpha channels are ignored.
+//! response, not by its curvature. Alpha channels are ignored. A colour (YCbCr) JPEG is
+//! read as the luma it codes (BT.601 weights 0.299, 0.587, 0.114), which is half the
+//! decoding.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -465,10 +467,19 @@ pub fn luminance16_of(image: &image::DynamicImage) -> LuminanceImage16 {
     use image::DynamicImage as D;
     let (width, height) = (image.width(), image.height());
     let [wr, wg, wb] = REC709_WEIGHTS;
-    // Weights × 257 map 8-bit code values to 16-bit levels; `as` saturates.
-    let (r8, g8, b8) = (wr * 257.0, wg * 257.0, wb * 257.0);
+    // 8-bit colour in fixed point, the weights × 257 (8-bit code values to 16-bit levels) ×
+    // 2¹⁶, rounded, blue's making the sum exactly 257 · 2¹⁶ so that white is 65535: within
+    // 0.006 of a level of the exact weighted sum (three weights off by ≤ 0.5 / 2¹⁶ × 255),
+    // and 5–10 times faster than the same in f32 with saturating casts (the colour
+    // conversion had cost the Lambertian map of colour JPEGs 70 % of the decoding time).
+    const FULL: u32 = 257 << 16;
+    let cr = (f64::from(wr) * f64::from(FULL)).round() as u32;
+    let cg = (f64::from(wg) * f64::from(FULL)).round() as u32;
+    let cb = FULL - cr - cg;
+    // At most 255 · 257 · 2¹⁶ + 2¹⁵ < 2³².
     let y8 = |p: &[u8]| {
-        (r8 * f32::from(p[0]) + g8 * f32::from(p[1]) + b8 * f32::from(p[2]) + 0.5) as u16
+        ((cr * u32::from(p[0]) + cg * u32::from(p[1]) + cb * u32::from(p[2]) + (1 << 15)) >> 16)
+            as u16
     };
     let y16 = |p: &[u16]| {
         (wr * f32::from(p[0]) + wg * f32::from(p[1]) + wb * f32::from(p[2]) + 0.5) as u16
@@ -524,6 +535,50 @@ pub fn read_luminance(
 
 /// Decodes the image at `path`, refusing one whose size is not `expected` — from the header
 /// when it can be read, before decoding, else after.
+/// A YCbCr or grey JPEG's luma Y′ alone, as it is coded (`None` for other colour spaces,
+/// left to the generic decoder): the chroma is neither transformed nor upsampled, nor the
+/// colour recombined, which halves the decoding of a colour image. Y′ is BT.601's weighted
+/// sum of the gamma-encoded R′G′B′ (0.299, 0.587, 0.114), where other colour formats get
+/// Rec. 709's ([`REC709_WEIGHTS`]); both are luma, and a series is one format.
+fn decode_jpeg_luma(
+    path: &Path,
+    expected: Option<(u32, u32)>,
+) -> Result<Option<image::DynamicImage>, ImageError> {
+    use zune_core::colorspace::ColorSpace;
+    let unreadable = |reason: String| ImageError::Unreadable {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let bytes = std::fs::read(path).map_err(|e| unreadable(e.to_string()))?;
+    let options = zune_core::options::DecoderOptions::default()
+        .set_strict_mode(false)
+        .set_max_width(usize::MAX)
+        .set_max_height(usize::MAX)
+        .jpeg_set_out_colorspace(ColorSpace::Luma);
+    let mut decoder = zune_jpeg::JpegDecoder::new_with_options(
+        zune_core::bytestream::ZCursor::new(bytes.as_slice()),
+        options,
+    );
+    decoder
+        .decode_headers()
+        .map_err(|e| unreadable(format!("{e:?}")))?;
+    if !matches!(
+        decoder.input_colorspace(),
+        Some(ColorSpace::YCbCr | ColorSpace::Luma)
+    ) {
+        return Ok(None);
+    }
+    let (w, h) = decoder.dimensions().expect("headers decoded");
+    let dims = (w as u32, h as u32);
+    if let Some(want) = expected.filter(|want| *want != dims) {
+        return Err(wrong_size(path, dims, want));
+    }
+    let luma = decoder.decode().map_err(|e| unreadable(format!("{e:?}")))?;
+    image::GrayImage::from_raw(dims.0, dims.1, luma)
+        .map(|g| Some(image::DynamicImage::ImageLuma8(g)))
+        .ok_or_else(|| unreadable("the JPEG decoder returned a short image".into()))
+}
+
 fn decode_checked(
     path: &Path,
     expected: Option<(u32, u32)>,
@@ -536,6 +591,11 @@ fn decode_checked(
         .map_err(|e| unreadable(e.to_string()))?
         .with_guessed_format()
         .map_err(|e| unreadable(e.to_string()))?;
+    if reader.format() == Some(image::ImageFormat::Jpeg) {
+        if let Some(luma) = decode_jpeg_luma(path, expected)? {
+            return Ok(luma);
+        }
+    }
     if let (Some((ew, eh)), Ok(dims)) = (expected, dimensions(path)) {
         if dims != (ew, eh) {
             return Err(wrong_size(path, dims, (ew, eh)));
@@ -801,6 +861,31 @@ garbage-time,cam1,g.png,1,1
             .values,
             [257, 65535]
         );
+        // 8-bit colour in fixed point: grey v is 257 v exactly, and every colour of a
+        // 16³ grid the weighted sum correctly rounded unless within 0.01 of a half level.
+        let levels: Vec<u8> = (0..16).map(|k| (k * 17) as u8).collect();
+        let mut pixels = Vec::new();
+        for &r in &levels {
+            for &g in &levels {
+                for &b in &levels {
+                    pixels.extend_from_slice(&[r, g, b]);
+                }
+            }
+        }
+        let n = (pixels.len() / 3) as u32;
+        let q = luminance16_of(&DynamicImage::ImageRgb8(
+            ImageBuffer::from_raw(n, 1, pixels.clone()).unwrap(),
+        ));
+        let w = REC709_WEIGHTS.map(f64::from);
+        for (p, &y) in pixels.chunks_exact(3).zip(&q.values) {
+            let exact =
+                257.0 * (w[0] * f64::from(p[0]) + w[1] * f64::from(p[1]) + w[2] * f64::from(p[2]));
+            if p[0] == p[1] && p[1] == p[2] {
+                assert_eq!(y, 257 * u16::from(p[0]), "{p:?}");
+            } else if (exact.fract() - 0.5).abs() > 0.01 {
+                assert_eq!(f64::from(y), exact.round(), "{p:?}: {exact}");
+            }
+        }
     }
 
     #[test]
@@ -835,5 +920,33 @@ garbage-time,cam1,g.png,1,1
         std::fs::write(&jpeg, bytes.into_inner()).unwrap();
         let img = read_luminance(&jpeg, Some((8, 8))).unwrap();
         assert!((img.values[0] - 128.0 / 255.0).abs() < 0.02);
+    }
+
+    /// A colour JPEG is read as its coded luma: BT.601's weights on R′G′B′, to the JPEG's
+    /// own rounding (a flat colour at quality 100); a wrong size is refused from the header.
+    #[test]
+    fn colour_jpegs_are_read_as_their_luma() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.jpg");
+        let file = std::fs::File::create(&path).unwrap();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(std::io::BufWriter::new(file), 100)
+            .encode_image(&image::RgbImage::from_pixel(
+                16,
+                8,
+                image::Rgb([200, 100, 50]),
+            ))
+            .unwrap();
+        let luma = 0.299 * 200.0 + 0.587 * 100.0 + 0.114 * 50.0;
+        let img = read_luminance_u16(&path, Some((16, 8))).unwrap();
+        assert_eq!((img.width, img.height), (16, 8));
+        for &v in &img.values {
+            assert!((f64::from(v) / 257.0 - luma).abs() <= 1.0, "{v} vs {luma}");
+        }
+        let f = read_luminance(&path, None).unwrap();
+        assert!((f64::from(f.values[0]) * 255.0 - luma).abs() <= 1.0);
+        let e = read_luminance_u16(&path, Some((8, 8)))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("16 × 8") && e.contains("c.jpg"), "{e}");
     }
 }
