@@ -32,7 +32,7 @@ use sitecast_visibility::lambertian::{
     lambertian_map, sample_pixels, LambertianOptions, Normalisation, Profile, SkyLuminance,
     SkyReference,
 };
-use sitecast_visibility::series::{read_luminance_u16 as read_luminance, SeriesIndex};
+use sitecast_visibility::series::{read_luminance_levels, SeriesIndex};
 use sitecast_visibility::Site;
 
 const W: u32 = 1920;
@@ -192,9 +192,9 @@ fn batch_override() -> usize {
         .unwrap_or(0)
 }
 
-/// Folding decoded images into the sums alone, without decoding: batches of `u16` images
-/// (as `lambertian_map` holds them), two modes (normalised and raw), after one batch of
-/// warm-up (first touch of the sums); CPU time per image against decoding's
+/// Folding decoded images into the sums alone, without decoding: batches of 8-bit images
+/// (as `lambertian_map` holds 8-bit grey images and JPEG luma), after one batch of warm-up
+/// (first touch of the sums); CPU time per image against decoding's
 /// (`decode_cpu_s` per image).
 fn fold_only(decode_cpu_s: f64) {
     use sitecast_visibility::lambertian::{ImageSample, ScalarPearson, SinusoidFit};
@@ -203,14 +203,14 @@ fn fold_only(decode_cpu_s: f64) {
         b => b,
     };
     let pixels = (W * H) as usize;
-    let images: Vec<Vec<u16>> = (0..batch)
+    let images: Vec<Vec<u8>> = (0..batch)
         .map(|i| {
             (0..pixels)
-                .map(|p| ((p * 7 + i * 13) % 65521) as u16)
+                .map(|p| ((p * 7 + i * 13) % 251) as u8)
                 .collect()
         })
         .collect();
-    let items: Vec<(ImageSample<u16>, f64)> = images
+    let items: Vec<(ImageSample<u8>, f64)> = images
         .iter()
         .enumerate()
         .map(|(i, v)| {
@@ -337,7 +337,7 @@ fn lambertian(c: &mut Criterion) {
         if jpeg() { "8-bit colour JPEG q90" } else { "8-bit grey PNG" }
     );
     let (read, read_cpu) = read_rate(&index, n, &|path| {
-        read_luminance(path, Some((W, H))).unwrap().values[0] as u8
+        read_luminance_levels(path, Some((W, H))).unwrap().level(0) as u8
     });
     println!(
         "lambertian decode + luminance as the map reads it: {read:.1} images/s, {:.1} ms CPU per image",

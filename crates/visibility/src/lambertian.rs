@@ -81,7 +81,9 @@ use rayon::prelude::*;
 
 use crate::direction::Direction;
 use crate::lambertian_profiles::{north_sinusoid, CameraAdaptation, IlluminationModel};
-use crate::series::{read_luminance_u16, LuminanceImage16, SeriesIndex, SeriesRow, SkippedRow};
+use crate::series::{
+    read_luminance_levels, LuminanceImage16, LuminanceLevels, SeriesIndex, SeriesRow, SkippedRow,
+};
 use crate::sky::{sky_illuminance_on_surface_lx, sky_luminance_cd_m2, PerezParameters};
 use crate::sun::{sun_position, Site, SunOptions, SunPosition};
 
@@ -583,8 +585,9 @@ pub fn vertical_azimuth_from_hour_angle(hour_angle_rad: f64, latitude_rad: f64) 
         .rem_euclid(TAU)
 }
 
-/// A pixel value type the accumulators take: `f32` grey levels, or `u16` (how
-/// [`lambertian_map`] holds decoded images, half the memory traffic of `f32`).
+/// A pixel value type the accumulators take: `f32` grey levels, or `u8` and `u16` levels
+/// (how [`lambertian_map`] holds decoded images, [`LuminanceLevels`]: a quarter and half
+/// the memory traffic of `f32`).
 pub trait Sample: Copy + Send + Sync + Into<f64> {}
 impl Sample for f32 {}
 impl Sample for u16 {}
@@ -1233,7 +1236,7 @@ struct Candidate<'a> {
 
 /// One decoded image and its gain.
 struct Decoded {
-    image: LuminanceImage16,
+    image: LuminanceLevels,
     gain: f64,
 }
 
@@ -1374,7 +1377,7 @@ pub fn lambertian_map(
                     .par_iter()
                     .map(|c| {
                         let t0 = Instant::now();
-                        let r = read_luminance_u16(&c.row.path, Some((width, height)))
+                        let r = read_luminance_levels(&c.row.path, Some((width, height)))
                             .map_err(|e| e.to_string())
                             .and_then(|img| contrast(&img, &sky, &ground));
                         (r, t0.elapsed())
@@ -1509,7 +1512,7 @@ pub fn lambertian_map(
             .par_iter()
             .map(|c| {
                 let t0 = Instant::now();
-                let r = read_luminance_u16(&c.row.path, Some((width, height)))
+                let r = read_luminance_levels(&c.row.path, Some((width, height)))
                     .map_err(|e| e.to_string())
                     .and_then(|image| {
                         let gain = image_gain(&image, c, &options.normalisation)?;
@@ -1535,29 +1538,22 @@ pub fn lambertian_map(
                     Err(reason) => skipped.push(skip(c.row, reason)),
                 }
             }
-            let candidates: Vec<&Candidate> = good.iter().map(|(c, _)| *c).collect();
-            let samples: Vec<ImageSample<u16>> = good
+            let normalised: Vec<_> = good
                 .iter()
-                .map(|(_, d)| ImageSample {
-                    values: &d.image.values,
-                    scale: f64::from(d.image.unit()) / d.gain,
-                })
+                .map(|(c, d)| (&d.image, d.image.unit() / d.gain, *c))
                 .collect();
-            acc.push_batch(&samples, &candidates, &daylight);
+            acc.push_levels(&normalised, &daylight);
             if let (Some(raw), Some(rows)) = (&mut acc_raw, &comparison) {
-                let gathered: Vec<Vec<u16>> = good
+                let gathered: Vec<LuminanceLevels> = good
                     .iter()
-                    .map(|(_, d)| rows.gather(&d.image.values))
+                    .map(|(_, d)| rows.gather_levels(&d.image))
                     .collect();
-                let samples: Vec<ImageSample<u16>> = good
+                let unnormalised: Vec<_> = good
                     .iter()
                     .zip(&gathered)
-                    .map(|((_, d), values)| ImageSample {
-                        values,
-                        scale: f64::from(d.image.unit()),
-                    })
+                    .map(|((c, _), levels)| (levels, levels.unit(), *c))
                     .collect();
-                raw.push_batch(&samples, &candidates, &daylight);
+                raw.push_levels(&unnormalised, &daylight);
             }
             for (c, d) in &good {
                 if let (Profile::AnyOrientation, Some(sun)) = (&options.profile, c.sun) {
@@ -1872,11 +1868,43 @@ impl Accumulator {
         }
     }
 
+    /// Folds in images with the scale of each and its candidate, the 8-bit ones and the
+    /// 16-bit ones apart (a batch of samples has one type).
+    fn push_levels(
+        &mut self,
+        images: &[(&LuminanceLevels, f64, &Candidate<'_>)],
+        daylight: &dyn Fn(&SunPosition) -> f64,
+    ) {
+        let (mut eight, mut eight_of) = (Vec::new(), Vec::new());
+        let (mut sixteen, mut sixteen_of) = (Vec::new(), Vec::new());
+        for &(levels, scale, candidate) in images {
+            match levels {
+                LuminanceLevels::Eight { values, .. } => {
+                    eight.push(ImageSample { values, scale });
+                    eight_of.push(candidate);
+                }
+                LuminanceLevels::Sixteen(image) => {
+                    sixteen.push(ImageSample {
+                        values: &image.values,
+                        scale,
+                    });
+                    sixteen_of.push(candidate);
+                }
+            }
+        }
+        if !eight.is_empty() {
+            self.push_batch(&eight, &eight_of, daylight);
+        }
+        if !sixteen.is_empty() {
+            self.push_batch(&sixteen, &sixteen_of, daylight);
+        }
+    }
+
     /// Folds in `samples`, the images of `candidates`; `daylight` is the level of the
     /// expected profiles at a sun position ([`NormalsPearson::push_batch`]).
-    fn push_batch(
+    fn push_batch<T: Sample>(
         &mut self,
-        samples: &[ImageSample<'_, u16>],
+        samples: &[ImageSample<'_, T>],
         candidates: &[&Candidate<'_>],
         daylight: &dyn Fn(&SunPosition) -> f64,
     ) {
@@ -1960,6 +1988,24 @@ impl ComparisonRows {
         out
     }
 
+    /// The rows of an image's levels, as an image of their own.
+    fn gather_levels(&self, image: &LuminanceLevels) -> LuminanceLevels {
+        let height = self.rows.len() as u32;
+        match image {
+            LuminanceLevels::Eight { width, values, .. } => LuminanceLevels::Eight {
+                width: *width,
+                height,
+                values: self.gather(values),
+            },
+            LuminanceLevels::Sixteen(image) => LuminanceLevels::Sixteen(LuminanceImage16 {
+                width: image.width,
+                height,
+                values: self.gather(&image.values),
+                full_scale: image.full_scale,
+            }),
+        }
+    }
+
     /// The effect of the normalisation: the map `r` against `raw`, the rows' map without it.
     fn effect(&self, r: &[f32], raw: &[f32], threshold: f32) -> NormalisationEffect {
         let normalised = self.gather(r);
@@ -1993,7 +2039,8 @@ impl ComparisonRows {
 
 /// Images folded into the sums per pass over them: each tile of sums is loaded into
 /// registers once per batch, so larger batches cost less per image (little beyond 16);
-/// ≈ 64 MB of `u16` images (16 of 1920 × 1080), at least twice the threads, at most 64.
+/// ≈ 64 MB of 16-bit images (16 of 1920 × 1080; 32 MB of 8-bit ones), at least twice the
+/// threads, at most 64.
 fn default_batch_size(pixels: usize) -> usize {
     let by_memory = (64 << 20) / (2 * pixels.max(1));
     by_memory.clamp(2 * rayon::current_num_threads(), 64)
@@ -2126,17 +2173,19 @@ fn check_options(
 
 /// The gain k̂t an image is divided by.
 fn image_gain(
-    image: &LuminanceImage16,
+    image: &LuminanceLevels,
     candidate: &Candidate,
     normalisation: &Normalisation,
 ) -> Result<f64, String> {
-    let values = &image.values;
-    let unit = f64::from(image.unit());
+    let unit = image.unit();
     match normalisation {
         Normalisation::None => Ok(1.0),
         Normalisation::Median => {
-            let step = values.len().div_ceil(MEDIAN_SAMPLES).max(1);
-            let mut sample: Vec<u16> = values.iter().step_by(step).copied().collect();
+            let step = image.len().div_ceil(MEDIAN_SAMPLES).max(1);
+            let mut sample: Vec<u16> = (0..image.len())
+                .step_by(step)
+                .map(|p| image.level(p))
+                .collect();
             let m = median_u16(&mut sample).map_or(0.0, |m| f64::from(m) * unit);
             if m > 1e-6 {
                 Ok(m)
@@ -2147,7 +2196,7 @@ fn image_gain(
             }
         }
         Normalisation::Sky(reference) => {
-            let value = |p: u32| f64::from(values[p as usize]) * unit;
+            let value = |p: u32| f64::from(image.level(p as usize)) * unit;
             let usable = |v: f64| v > 1e-6 && v < f64::from(SATURATED);
             let gain = match &reference.luminance {
                 SkyLuminance::Model { directions, perez } => {
@@ -2204,10 +2253,10 @@ fn image_gain(
 }
 
 /// Sky-to-ground contrast of an image.
-fn contrast(image: &LuminanceImage16, sky: &[u32], ground: &[u32]) -> Result<f64, String> {
-    let mut s: Vec<u16> = sky.iter().map(|&p| image.values[p as usize]).collect();
-    let mut g: Vec<u16> = ground.iter().map(|&p| image.values[p as usize]).collect();
-    let unit = f64::from(image.unit());
+fn contrast(image: &LuminanceLevels, sky: &[u32], ground: &[u32]) -> Result<f64, String> {
+    let mut s: Vec<u16> = sky.iter().map(|&p| image.level(p as usize)).collect();
+    let mut g: Vec<u16> = ground.iter().map(|&p| image.level(p as usize)).collect();
+    let unit = image.unit();
     let sky_median = median_u16(&mut s).map_or(0.0, |m| f64::from(m) * unit);
     let ground_median = median_u16(&mut g).map_or(0.0, |m| f64::from(m) * unit);
     if sky_median > 1e-6 {
@@ -2695,6 +2744,68 @@ mod tests {
         options.meter_check.as_mut().unwrap().tolerance = f64::NAN;
         let e = lambertian_map(&index, 2, 1, &options, &mut |_, _, _| {}).unwrap_err();
         assert!(e.to_string().contains("tolerance NaN"), "{e}");
+    }
+
+    /// A series mixing 8-bit and 16-bit images (8-bit level v written as 257 v) gives the
+    /// map of the same series in 8 bits: the two kinds are folded apart into the same sums.
+    #[test]
+    fn eight_and_sixteen_bit_images_mix_in_one_series() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let frames: Vec<(String, Vec<u8>)> = (0..24)
+            .map(|t| {
+                let time = format!("2024-03-20T{:02}:{:02}:00Z", 7 + t / 2, t % 2 * 30);
+                let light = (f64::from(t) / 23.0 * PI).sin();
+                let px = (0..16)
+                    .map(|p| {
+                        let follows = f64::from(p % 3) * 0.3;
+                        (40.0 + 150.0 * follows * light + rng.random_range(0.0..20.0)) as u8
+                    })
+                    .collect();
+                (time, px)
+            })
+            .collect();
+        let mut maps = Vec::new();
+        for mixed in [false, true] {
+            let dir = tempfile::tempdir().unwrap();
+            let mut csv = String::from("file,time\n");
+            for (t, (time, px)) in frames.iter().enumerate() {
+                let name = format!("i{t:02}.png");
+                let path = dir.path().join(&name);
+                if mixed && t % 2 == 1 {
+                    let wide: Vec<u16> = px.iter().map(|&v| 257 * u16::from(v)).collect();
+                    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(4, 4, wide)
+                        .unwrap()
+                        .save(&path)
+                        .unwrap();
+                } else {
+                    image::GrayImage::from_raw(4, 4, px.clone())
+                        .unwrap()
+                        .save(&path)
+                        .unwrap();
+                }
+                csv.push_str(&format!("{name},{time}\n"));
+            }
+            std::fs::write(dir.path().join("index.csv"), csv).unwrap();
+            let index = SeriesIndex::read(&dir.path().join("index.csv"), dir.path()).unwrap();
+            let mut options = LambertianOptions::new(Profile::Sinusoid);
+            options.site = Some(Site::new(48.77, 2.01, 100.0).unwrap());
+            options.clear_sky = ClearSkyRule::All;
+            options.min_sun_elevation_deg = -90.0;
+            // Batches of 5: the kinds alternate within each.
+            options.batch_size = 5;
+            let result = lambertian_map(&index, 4, 4, &options, &mut |_, _, _| {}).unwrap();
+            assert_eq!(result.report.images.len(), 24);
+            maps.push(result.map.r);
+        }
+        for (a, b) in maps[0].iter().zip(&maps[1]) {
+            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+        }
+        // The pixels that follow the light correlate (not a trivially equal pair of maps).
+        assert!(
+            maps[0].iter().skip(2).step_by(3).all(|r| *r > 0.5),
+            "{:?}",
+            maps[0]
+        );
     }
 
     #[test]

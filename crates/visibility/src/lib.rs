@@ -97,8 +97,8 @@ pub use lambertian_profiles::{
     Sinusoid,
 };
 pub use series::{
-    read_luminance, read_luminance_u16, ImageError, IndexColumns, LuminanceImage, LuminanceImage16,
-    SeriesError, SeriesIndex, SeriesRow, SkippedRow,
+    read_luminance, read_luminance_levels, ImageError, IndexColumns, LuminanceImage,
+    LuminanceImage16, LuminanceLevels, SeriesError, SeriesIndex, SeriesRow, SkippedRow,
 };
 pub use sky::{
     krochmann_zenith_luminance_cd_m2, luminance_relative_to_zenith, perez_relative_luminance,

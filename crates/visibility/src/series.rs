@@ -450,16 +450,76 @@ impl LuminanceImage16 {
     }
 }
 
-/// [`read_luminance`] into a [`LuminanceImage16`], without an `f32` image in between for
+/// An image's luminance as integer levels, in the least memory that holds them exactly:
+/// 8-bit grey images (and the luma of JPEGs) as their bytes, every other format as a
+/// [`LuminanceImage16`]. The Lambertian map holds its batches of images so: an 8-bit image
+/// costs neither a conversion nor twice its memory.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LuminanceLevels {
+    /// 8-bit levels, row by row: the value of level `v` is `v / 255`.
+    Eight {
+        /// Width, pixels.
+        width: u32,
+        /// Height, pixels.
+        height: u32,
+        /// One level per pixel.
+        values: Vec<u8>,
+    },
+    /// 16-bit levels.
+    Sixteen(LuminanceImage16),
+}
+
+impl LuminanceLevels {
+    /// The value of one level.
+    pub fn unit(&self) -> f64 {
+        match self {
+            LuminanceLevels::Eight { .. } => 1.0 / 255.0,
+            LuminanceLevels::Sixteen(image) => f64::from(image.unit()),
+        }
+    }
+
+    /// The level of pixel `p` (row-major).
+    ///
+    /// # Panics
+    /// When `p` is not a pixel of the image.
+    pub fn level(&self, p: usize) -> u16 {
+        match self {
+            LuminanceLevels::Eight { values, .. } => u16::from(values[p]),
+            LuminanceLevels::Sixteen(image) => image.values[p],
+        }
+    }
+
+    /// Pixels.
+    pub fn len(&self) -> usize {
+        match self {
+            LuminanceLevels::Eight { values, .. } => values.len(),
+            LuminanceLevels::Sixteen(image) => image.values.len(),
+        }
+    }
+
+    /// Whether the image has no pixel.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// [`read_luminance`] into [`LuminanceLevels`], without an `f32` image in between for
 /// integer formats.
 ///
 /// # Errors
 /// As [`read_luminance`].
-pub fn read_luminance_u16(
+pub fn read_luminance_levels(
     path: &Path,
     expected: Option<(u32, u32)>,
-) -> Result<LuminanceImage16, ImageError> {
-    decode_checked(path, expected).map(|decoded| luminance16_of(&decoded))
+) -> Result<LuminanceLevels, ImageError> {
+    decode_checked(path, expected).map(|decoded| match decoded {
+        image::DynamicImage::ImageLuma8(grey) => LuminanceLevels::Eight {
+            width: grey.width(),
+            height: grey.height(),
+            values: grey.into_raw(),
+        },
+        other => LuminanceLevels::Sixteen(luminance16_of(&other)),
+    })
 }
 
 /// The luminance of a decoded image as [`LuminanceImage16`].
@@ -937,14 +997,21 @@ garbage-time,cam1,g.png,1,1
             ))
             .unwrap();
         let luma = 0.299 * 200.0 + 0.587 * 100.0 + 0.114 * 50.0;
-        let img = read_luminance_u16(&path, Some((16, 8))).unwrap();
-        assert_eq!((img.width, img.height), (16, 8));
-        for &v in &img.values {
-            assert!((f64::from(v) / 257.0 - luma).abs() <= 1.0, "{v} vs {luma}");
+        let LuminanceLevels::Eight {
+            width,
+            height,
+            values,
+        } = read_luminance_levels(&path, Some((16, 8))).unwrap()
+        else {
+            panic!("a JPEG's luma is 8-bit");
+        };
+        assert_eq!((width, height), (16, 8));
+        for &v in &values {
+            assert!((f64::from(v) - luma).abs() <= 1.0, "{v} vs {luma}");
         }
         let f = read_luminance(&path, None).unwrap();
         assert!((f64::from(f.values[0]) * 255.0 - luma).abs() <= 1.0);
-        let e = read_luminance_u16(&path, Some((8, 8)))
+        let e = read_luminance_levels(&path, Some((8, 8)))
             .unwrap_err()
             .to_string();
         assert!(e.contains("16 × 8") && e.contains("c.jpg"), "{e}");
