@@ -10,7 +10,7 @@ DEB_PACKAGES := libgdal-dev gdal-bin pkg-config gcc g++ libc6-dev make
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEMO_DIR ?= out/demo
 
-.PHONY: demo test deps lint fixtures peers bench-calib bench-scene bench-depth table1
+.PHONY: demo test deps lint fixtures peers bench-calib bench-scene bench-depth bench-lambertian table1
 
 # Installs the Debian packages of $(1) that are missing.
 define install_missing
@@ -88,6 +88,13 @@ bench-scene: deps $(PEERS)
 # (Open3D's RaycastingScene) timed on the same mesh and rays in the same run.
 bench-depth: deps $(PEERS)
 	SITECAST_PEER_PYTHON=$(CURDIR)/$(PEERS) $(CARGO) bench --locked -p sitecast-depth
+
+# The Lambertian map over 500 images of 1920×1080 (criterion), against decoding the same
+# images alone in the same run, and its peak memory at 100 and 500 images: 8-bit grey PNGs,
+# then colour JPEGs (the series are written once under $TMPDIR, about 0.7 GB).
+bench-lambertian: deps
+	SITECAST_LAMBERTIAN_IMAGES=500 $(CARGO) bench --locked -p sitecast-visibility --bench lambertian
+	SITECAST_LAMBERTIAN_IMAGES=500 SITECAST_LAMBERTIAN_FORMAT=jpeg $(CARGO) bench --locked -p sitecast-visibility --bench lambertian
 
 # The paper's Table 1 on a simulated series of the bundled site (4 clear days every 15 min and
 # 150 fog and haze images from 50 m to 20 km, 640×360): scene, depth, Lambertian map (eq. 26's

@@ -20,7 +20,9 @@
 //! light curve once the gain is divided out, so most of it should reach r ≥ 0.9. Before
 //! them, the folding alone (decoded images into the sums, no decoding) is timed, its CPU
 //! time per image given as a share of decoding's: what the map adds to decoding, at most.
-//! Criterion then times the map over 20 images.
+//! Each map is timed `SITECAST_LAMBERTIAN_REPEATS` times (default 3) after its own decoding
+//! baseline, and the medians of the ratios are given. Criterion then times the map over 20
+//! images.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -223,7 +225,8 @@ fn fold_only(decode_cpu_s: f64) {
             )
         })
         .collect();
-    let rounds = 3;
+    // Enough rounds for the CPU clock's 10 ms ticks to be a few per cent.
+    let rounds = 20;
     // (images/s, CPU seconds per image)
     let time = |fold: &mut dyn FnMut()| {
         fold();
@@ -336,52 +339,84 @@ fn lambertian(c: &mut Criterion) {
         1e3 * decode_cpu,
         if jpeg() { "8-bit colour JPEG q90" } else { "8-bit grey PNG" }
     );
+    // As the map reads images: into the memory of the previous one (a buffer per thread).
+    thread_local! {
+        static BUFFER: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
     let (read, read_cpu) = read_rate(&index, n, &|path| {
-        read_luminance_levels(path, Some((W, H))).unwrap().level(0) as u8
+        BUFFER.with_borrow_mut(|buffer| {
+            let levels = read_luminance_levels(path, Some((W, H)), std::mem::take(buffer)).unwrap();
+            let first = levels.level(0) as u8;
+            *buffer = levels.into_buffer();
+            first
+        })
     });
     println!(
-        "lambertian decode + luminance as the map reads it: {read:.1} images/s, {:.1} ms CPU per image",
+        "lambertian decode + luminance as the map reads it (into reused memory): {read:.1} images/s, {:.1} ms CPU per image",
         1e3 * read_cpu
     );
     fold_only(decode_cpu);
     let ground_pixels = ((H - SKY_ROWS) * W) as f64;
+    let repeats: usize = std::env::var("SITECAST_LAMBERTIAN_REPEATS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3)
+        .max(1);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
     for name in ["sinusoid", "any-orientation"] {
         let profile = profile_named(name);
         for count in [n / 5, n] {
             let part = first(&index, count);
             let fresh = peak_in_child(name, count);
-            // The baseline of this map: decoding the same images just before it.
-            let (decode, decode_cpu) = decode_rate(&index, count);
-            let reset = reset_peak_memory();
-            let before = sitecast_depth::outputs::peak_memory_bytes().unwrap_or(0);
-            let cpu = cpu_seconds();
-            let start = Instant::now();
-            let result =
-                lambertian_map(&part, W, H, &options(profile.clone()), &mut |_, _, _| {}).unwrap();
-            let wall = start.elapsed().as_secs_f64();
-            let cpu_per_image = (cpu_seconds() - cpu) / count as f64;
-            let peak = sitecast_depth::outputs::peak_memory_bytes().unwrap_or(0);
-            let rate = count as f64 / wall;
-            let t = result.report.timing;
+            // Each repeat: decoding the same images alone, then the map, so that the two
+            // see the same machine (a shared one changes speed from minute to minute).
+            let (mut rate_ratios, mut cpu_ratios) = (Vec::new(), Vec::new());
+            for repeat in 0..repeats {
+                let (decode, decode_cpu) = decode_rate(&index, count);
+                let reset = reset_peak_memory();
+                let before = sitecast_depth::outputs::peak_memory_bytes().unwrap_or(0);
+                let cpu = cpu_seconds();
+                let start = Instant::now();
+                let result =
+                    lambertian_map(&part, W, H, &options(profile.clone()), &mut |_, _, _| {})
+                        .unwrap();
+                let wall = start.elapsed().as_secs_f64();
+                let cpu_per_image = (cpu_seconds() - cpu) / count as f64;
+                let peak = sitecast_depth::outputs::peak_memory_bytes().unwrap_or(0);
+                let rate = count as f64 / wall;
+                let t = result.report.timing;
+                rate_ratios.push(rate / decode);
+                cpu_ratios.push(decode_cpu / cpu_per_image);
+                println!(
+                    "lambertian {name} ({}/{repeats}): {count} images in {wall:.2} s = {rate:.1} images/s against {decode:.1} \
+                     decoding alone ({:.0} %); {:.2} ms CPU per image against {:.2} ({:.0} % decoding); \
+                     decoding {:.2} ms per image per thread, folding into the sums {:.2} ms wall per image; \
+                     peak memory {:.0} MB in a fresh process ({:.0} MB here{}, resident before {:.0} MB); \
+                     {:.1} % of the ground ≥ 0.9",
+                    repeat + 1,
+                    100.0 * rate / decode,
+                    1e3 * cpu_per_image,
+                    1e3 * decode_cpu,
+                    100.0 * decode_cpu / cpu_per_image,
+                    1e3 * t.decode_thread_s / count as f64,
+                    1e3 * t.accumulate_s / count as f64,
+                    fresh.unwrap_or(0) as f64 / 1e6,
+                    peak as f64 / 1e6,
+                    if reset { "" } else { " (VmHWM not reset: since start)" },
+                    before as f64 / 1e6,
+                    100.0 * result.report.above_threshold as f64 / ground_pixels,
+                );
+                black_box(result);
+            }
             println!(
-                "lambertian {name}: {count} images in {wall:.2} s = {rate:.1} images/s against {decode:.1} \
-                 decoding alone ({:.0} %); {:.2} ms CPU per image against {:.2} ({:.0} % decoding); \
-                 decoding {:.2} ms per image per thread, folding into the sums {:.2} ms wall per image; \
-                 peak memory {:.0} MB in a fresh process ({:.0} MB here{}, resident before {:.0} MB); \
-                 {:.1} % of the ground ≥ 0.9",
-                100.0 * rate / decode,
-                1e3 * cpu_per_image,
-                1e3 * decode_cpu,
-                100.0 * decode_cpu / cpu_per_image,
-                1e3 * t.decode_thread_s / count as f64,
-                1e3 * t.accumulate_s / count as f64,
-                fresh.unwrap_or(0) as f64 / 1e6,
-                peak as f64 / 1e6,
-                if reset { "" } else { " (VmHWM not reset: since start)" },
-                before as f64 / 1e6,
-                100.0 * result.report.above_threshold as f64 / ground_pixels,
+                "lambertian {name}, {count} images: median of {repeats}: {:.0} % of decoding's rate, \
+                 decoding {:.0} % of the map's CPU",
+                100.0 * median(rate_ratios),
+                100.0 * median(cpu_ratios)
             );
-            black_box(result);
         }
     }
     let small = first(&index, 20);

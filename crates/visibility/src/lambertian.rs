@@ -10,7 +10,9 @@
 //! 8-bit grey levels around 200 lose no precision to cancellation. The sums are laid out in
 //! tiles of a few pixels, and a batch is folded in tile by tile with the tile's sums held in
 //! registers while the batch's images go by (AVX2 with fused multiply-adds when the CPU has
-//! them), so they are read and written once per batch rather than once per image. Memory is
+//! them), so they are read and written once per batch rather than once per image. Images
+//! are held as their integer levels (bytes for 8-bit images and JPEG luma,
+//! [`LuminanceLevels`]) and decoded into the memory of those already folded in. Memory is
 //! a few tens of bytes per pixel plus about two batches of images, whatever the number of
 //! images ([`ScalarPearson`], [`NormalsPearson`], [`SinusoidFit`]).
 //!
@@ -1256,6 +1258,21 @@ pub fn lambertian_map(
     progress: &mut dyn FnMut(Pass, usize, usize),
 ) -> Result<LambertianResult, LambertianError> {
     let started = Instant::now();
+    // The memory of decoded 8-bit images, handed back for the next ones
+    // (`read_luminance_levels`: decoding into fresh memory costs a tenth of the map).
+    let buffers = std::sync::Mutex::new(Vec::<Vec<u8>>::new());
+    let take_buffer = || {
+        buffers
+            .lock()
+            .ok()
+            .and_then(|mut b| b.pop())
+            .unwrap_or_default()
+    };
+    let give_back = |image: LuminanceLevels| {
+        if let Ok(mut b) = buffers.lock() {
+            b.push(image.into_buffer());
+        }
+    };
     let pixels = width as usize * height as usize;
     let index_name = index.source.display().to_string();
     check_options(index, pixels, options)?;
@@ -1342,91 +1359,97 @@ pub fn lambertian_map(
     } else {
         options.batch_size
     };
-    let (method, clear): (ClearSkyMethod, Vec<Candidate>) =
-        if options.clear_sky == ClearSkyRule::All {
-            (ClearSkyMethod::All { by_default: false }, day)
-        } else if index.columns.clear_sky {
-            let clear = day
-                .into_iter()
-                .filter(|c| c.row.clear_sky == Some(true))
-                .collect();
-            (ClearSkyMethod::IndexFlag, clear)
-        } else if index.columns.visibility_m {
-            let min_m = options.clear_visibility_m;
-            let clear = day
-                .into_iter()
-                .filter(|c| c.row.visibility_m.is_some_and(|v| v >= min_m))
-                .collect();
-            (ClearSkyMethod::Visibility { min_m }, clear)
-        } else if let Some(mask) = &options.sky_mask {
-            let sky = sample_pixels(mask, CONTRAST_SAMPLES);
-            let ground_mask: Vec<bool> = mask.iter().map(|m| !m).collect();
-            let ground = sample_pixels(&ground_mask, CONTRAST_SAMPLES);
-            if sky.is_empty() || ground.is_empty() {
-                return Err(LambertianError::Options(format!(
-                    "the sky mask has {} sky and {} ground pixels: choosing clear-sky images by \
+    let (method, clear): (ClearSkyMethod, Vec<Candidate>) = if options.clear_sky
+        == ClearSkyRule::All
+    {
+        (ClearSkyMethod::All { by_default: false }, day)
+    } else if index.columns.clear_sky {
+        let clear = day
+            .into_iter()
+            .filter(|c| c.row.clear_sky == Some(true))
+            .collect();
+        (ClearSkyMethod::IndexFlag, clear)
+    } else if index.columns.visibility_m {
+        let min_m = options.clear_visibility_m;
+        let clear = day
+            .into_iter()
+            .filter(|c| c.row.visibility_m.is_some_and(|v| v >= min_m))
+            .collect();
+        (ClearSkyMethod::Visibility { min_m }, clear)
+    } else if let Some(mask) = &options.sky_mask {
+        let sky = sample_pixels(mask, CONTRAST_SAMPLES);
+        let ground_mask: Vec<bool> = mask.iter().map(|m| !m).collect();
+        let ground = sample_pixels(&ground_mask, CONTRAST_SAMPLES);
+        if sky.is_empty() || ground.is_empty() {
+            return Err(LambertianError::Options(format!(
+                "the sky mask has {} sky and {} ground pixels: choosing clear-sky images by \
                  contrast needs both (or give the index a clear_sky or visibility_m column)",
-                    sky.len(),
-                    ground.len()
-                )));
-            }
-            let total = day.len();
-            let mut measured = Vec::with_capacity(total);
-            for (b, batch) in day.chunks(batch_size).enumerate() {
-                let results: Vec<(Result<f64, String>, Duration)> = batch
-                    .par_iter()
-                    .map(|c| {
-                        let t0 = Instant::now();
-                        let r = read_luminance_levels(&c.row.path, Some((width, height)))
+                sky.len(),
+                ground.len()
+            )));
+        }
+        let total = day.len();
+        let mut measured = Vec::with_capacity(total);
+        for (b, batch) in day.chunks(batch_size).enumerate() {
+            let results: Vec<(Result<f64, String>, Duration)> = batch
+                .par_iter()
+                .map(|c| {
+                    let t0 = Instant::now();
+                    let r =
+                        read_luminance_levels(&c.row.path, Some((width, height)), take_buffer())
                             .map_err(|e| e.to_string())
-                            .and_then(|img| contrast(&img, &sky, &ground));
-                        (r, t0.elapsed())
-                    })
-                    .collect();
-                for (c, (result, elapsed)) in batch.iter().zip(results) {
-                    timing.images_decoded += 1;
-                    timing.decode_thread_s += elapsed.as_secs_f64();
-                    match result {
-                        Ok(value) => measured.push(Candidate {
-                            contrast: Some(value),
-                            ..c.clone()
-                        }),
-                        Err(reason) => {
-                            contrast_failures += 1;
-                            skipped.push(skip(c.row, reason));
-                        }
+                            .and_then(|img| {
+                                let value = contrast(&img, &sky, &ground);
+                                give_back(img);
+                                value
+                            });
+                    (r, t0.elapsed())
+                })
+                .collect();
+            for (c, (result, elapsed)) in batch.iter().zip(results) {
+                timing.images_decoded += 1;
+                timing.decode_thread_s += elapsed.as_secs_f64();
+                match result {
+                    Ok(value) => measured.push(Candidate {
+                        contrast: Some(value),
+                        ..c.clone()
+                    }),
+                    Err(reason) => {
+                        contrast_failures += 1;
+                        skipped.push(skip(c.row, reason));
                     }
                 }
-                progress(
-                    Pass::Contrast,
-                    (b * batch_size + batch.len()).min(total),
-                    total,
-                );
             }
-            let mut values: Vec<f64> = measured.iter().filter_map(|c| c.contrast).collect();
-            values.sort_by(f64::total_cmp);
-            let p90 = percentile(&values, 0.9);
-            let threshold = options.contrast_fraction * p90;
-            let clear = measured
-                .into_iter()
-                .filter(|c| p90 > 0.0 && c.contrast.is_some_and(|v| v >= threshold))
-                .collect();
-            (
-                ClearSkyMethod::Contrast {
-                    fraction: options.contrast_fraction,
-                    p90,
-                    threshold,
-                },
-                clear,
-            )
-        } else {
-            warnings.push(
-                "no clear_sky or visibility_m column in the index and no sky mask: every daytime \
-             image is used as a clear-sky image; fog, haze or cloud in them will lower the map"
-                    .to_string(),
+            progress(
+                Pass::Contrast,
+                (b * batch_size + batch.len()).min(total),
+                total,
             );
-            (ClearSkyMethod::All { by_default: true }, day)
-        };
+        }
+        let mut values: Vec<f64> = measured.iter().filter_map(|c| c.contrast).collect();
+        values.sort_by(f64::total_cmp);
+        let p90 = percentile(&values, 0.9);
+        let threshold = options.contrast_fraction * p90;
+        let clear = measured
+            .into_iter()
+            .filter(|c| p90 > 0.0 && c.contrast.is_some_and(|v| v >= threshold))
+            .collect();
+        (
+            ClearSkyMethod::Contrast {
+                fraction: options.contrast_fraction,
+                p90,
+                threshold,
+            },
+            clear,
+        )
+    } else {
+        warnings.push(
+            "no clear_sky or visibility_m column in the index and no sky mask: every daytime \
+             image is used as a clear-sky image; fog, haze or cloud in them will lower the map"
+                .to_string(),
+        );
+        (ClearSkyMethod::All { by_default: true }, day)
+    };
     // Images that failed to decode during the contrast pass are counted as skipped.
     let not_clear = day_count - clear.len() - contrast_failures;
     let uses_meter = options.profile == Profile::Luminance
@@ -1512,7 +1535,7 @@ pub fn lambertian_map(
             .par_iter()
             .map(|c| {
                 let t0 = Instant::now();
-                let r = read_luminance_levels(&c.row.path, Some((width, height)))
+                let r = read_luminance_levels(&c.row.path, Some((width, height)), take_buffer())
                     .map_err(|e| e.to_string())
                     .and_then(|image| {
                         let gain = image_gain(&image, c, &options.normalisation)?;
@@ -1568,6 +1591,9 @@ pub fn lambertian_map(
                     gain: d.gain,
                     contrast: c.contrast,
                 });
+            }
+            for (_, d) in good {
+                give_back(d.image);
             }
             timing.accumulate_s += t0.elapsed().as_secs_f64();
         };

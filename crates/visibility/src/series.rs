@@ -501,18 +501,30 @@ impl LuminanceLevels {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+
+    /// The memory of 8-bit levels, for [`read_luminance_levels`] to decode the next image
+    /// into (empty for 16-bit ones).
+    pub fn into_buffer(self) -> Vec<u8> {
+        match self {
+            LuminanceLevels::Eight { values, .. } => values,
+            LuminanceLevels::Sixteen(_) => Vec::new(),
+        }
+    }
 }
 
 /// [`read_luminance`] into [`LuminanceLevels`], without an `f32` image in between for
-/// integer formats.
+/// integer formats; 8-bit levels are decoded into `buffer`'s memory (taken; `Vec::new()`
+/// for fresh memory — a series reader hands back the buffers of images it is done with,
+/// see [`LuminanceLevels::into_buffer`]).
 ///
 /// # Errors
 /// As [`read_luminance`].
 pub fn read_luminance_levels(
     path: &Path,
     expected: Option<(u32, u32)>,
+    buffer: Vec<u8>,
 ) -> Result<LuminanceLevels, ImageError> {
-    decode_checked(path, expected).map(|decoded| match decoded {
+    decode_checked(path, expected, buffer).map(|decoded| match decoded {
         image::DynamicImage::ImageLuma8(grey) => LuminanceLevels::Eight {
             width: grey.width(),
             height: grey.height(),
@@ -590,7 +602,7 @@ pub fn read_luminance(
     path: &Path,
     expected: Option<(u32, u32)>,
 ) -> Result<LuminanceImage, ImageError> {
-    decode_checked(path, expected).map(|decoded| luminance_of(&decoded))
+    decode_checked(path, expected, Vec::new()).map(|decoded| luminance_of(&decoded))
 }
 
 /// Decodes the image at `path`, refusing one whose size is not `expected` — from the header
@@ -603,6 +615,7 @@ pub fn read_luminance(
 fn decode_jpeg_luma(
     path: &Path,
     expected: Option<(u32, u32)>,
+    buffer: &mut Vec<u8>,
 ) -> Result<Option<image::DynamicImage>, ImageError> {
     use zune_core::colorspace::ColorSpace;
     let unreadable = |reason: String| ImageError::Unreadable {
@@ -633,16 +646,28 @@ fn decode_jpeg_luma(
     if let Some(want) = expected.filter(|want| *want != dims) {
         return Err(wrong_size(path, dims, want));
     }
-    let luma = decoder.decode().map_err(|e| unreadable(format!("{e:?}")))?;
+    let mut luma = std::mem::take(buffer);
+    luma.resize(dims.0 as usize * dims.1 as usize, 0);
+    decoder
+        .decode_into(&mut luma)
+        .map_err(|e| unreadable(format!("{e:?}")))?;
     image::GrayImage::from_raw(dims.0, dims.1, luma)
         .map(|g| Some(image::DynamicImage::ImageLuma8(g)))
         .ok_or_else(|| unreadable("the JPEG decoder returned a short image".into()))
 }
 
+/// Decodes an image, refusing a wrong size from its header before decoding it; an 8-bit
+/// grey result (8-bit grey images, the luma of JPEGs) is decoded into `buffer`'s memory
+/// (taken; pass `Vec::new()` for fresh memory). The Lambertian map hands back the buffers
+/// of images it is done with: freed blocks of this size go back to the operating system,
+/// and decoding into fresh ones page-faulted and cleared every page of every image again
+/// (a tenth of the map's time on 8-bit PNGs).
 fn decode_checked(
     path: &Path,
     expected: Option<(u32, u32)>,
+    mut buffer: Vec<u8>,
 ) -> Result<image::DynamicImage, ImageError> {
+    use image::ImageDecoder;
     let unreadable = |reason: String| ImageError::Unreadable {
         path: path.to_path_buf(),
         reason,
@@ -652,23 +677,29 @@ fn decode_checked(
         .with_guessed_format()
         .map_err(|e| unreadable(e.to_string()))?;
     if reader.format() == Some(image::ImageFormat::Jpeg) {
-        if let Some(luma) = decode_jpeg_luma(path, expected)? {
+        if let Some(luma) = decode_jpeg_luma(path, expected, &mut buffer)? {
             return Ok(luma);
         }
     }
-    if let (Some((ew, eh)), Ok(dims)) = (expected, dimensions(path)) {
-        if dims != (ew, eh) {
-            return Err(wrong_size(path, dims, (ew, eh)));
-        }
+    let decoder = reader
+        .into_decoder()
+        .map_err(|e| unreadable(e.to_string()))?;
+    let dims = decoder.dimensions();
+    if let Some(want) = expected.filter(|want| *want != dims) {
+        return Err(wrong_size(path, dims, want));
     }
-    let decoded = reader.decode().map_err(|e| unreadable(e.to_string()))?;
-    if let Some((ew, eh)) = expected {
-        let dims = (decoded.width(), decoded.height());
-        if dims != (ew, eh) {
-            return Err(wrong_size(path, dims, (ew, eh)));
-        }
+    if decoder.color_type() == image::ColorType::L8 {
+        let bytes = usize::try_from(decoder.total_bytes())
+            .map_err(|_| unreadable("too large for this machine".into()))?;
+        buffer.resize(bytes, 0);
+        decoder
+            .read_image(&mut buffer)
+            .map_err(|e| unreadable(e.to_string()))?;
+        return image::GrayImage::from_raw(dims.0, dims.1, buffer)
+            .map(image::DynamicImage::ImageLuma8)
+            .ok_or_else(|| unreadable("the decoder returned a short image".into()));
     }
-    Ok(decoded)
+    image::DynamicImage::from_decoder(decoder).map_err(|e| unreadable(e.to_string()))
 }
 
 fn wrong_size(path: &Path, got: (u32, u32), expected: (u32, u32)) -> ImageError {
@@ -679,17 +710,6 @@ fn wrong_size(path: &Path, got: (u32, u32), expected: (u32, u32)) -> ImageError 
         expected_width: expected.0,
         expected_height: expected.1,
     }
-}
-
-/// The dimensions from the file's header alone (cheap), so a wrong-size image is refused
-/// before it is decoded.
-fn dimensions(path: &Path) -> Result<(u32, u32), ()> {
-    image::ImageReader::open(path)
-        .map_err(|_| ())?
-        .with_guessed_format()
-        .map_err(|_| ())?
-        .into_dimensions()
-        .map_err(|_| ())
 }
 
 /// The luminance of a decoded image (see the module documentation).
@@ -1001,7 +1021,7 @@ garbage-time,cam1,g.png,1,1
             width,
             height,
             values,
-        } = read_luminance_levels(&path, Some((16, 8))).unwrap()
+        } = read_luminance_levels(&path, Some((16, 8)), Vec::new()).unwrap()
         else {
             panic!("a JPEG's luma is 8-bit");
         };
@@ -1011,7 +1031,7 @@ garbage-time,cam1,g.png,1,1
         }
         let f = read_luminance(&path, None).unwrap();
         assert!((f64::from(f.values[0]) * 255.0 - luma).abs() <= 1.0);
-        let e = read_luminance_levels(&path, Some((8, 8)))
+        let e = read_luminance_levels(&path, Some((8, 8)), Vec::new())
             .unwrap_err()
             .to_string();
         assert!(e.contains("16 × 8") && e.contains("c.jpg"), "{e}");
