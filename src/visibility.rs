@@ -14,6 +14,7 @@ mod figure;
 
 use std::path::{Path, PathBuf};
 
+use chrono::{DateTime, FixedOffset};
 use clap::{Args, Subcommand, ValueEnum};
 use nalgebra::Point2;
 use serde_json::{json, Value};
@@ -25,10 +26,11 @@ use sitecast_visibility::evaluation::classification_scores;
 use sitecast_visibility::lambertian::{sample_pixels, LambertianResult, Pass, UsedImage};
 use sitecast_visibility::raster::{grid_to_true_north, preview_png, read_normals};
 use sitecast_visibility::{
-    format_sun_csv_row, format_time, lambertian_map, parse_time, parse_times_list, sun_position,
-    Atmosphere, CameraAdaptation, ClearSkyMethod, ClearSkyRule, Direction, IlluminationModel,
-    LambertianOptions, MeterCheck, Normalisation, PerezParameters, Profile, SeriesIndex, Site,
-    SkyLuminance, SkyReference, SunOptions, PAPER_SKY_ELEMENT, SUN_CSV_HEADER,
+    format_sun_csv_row, format_time, lambertian_map, parse_time, parse_times_list,
+    sky_element_profile, sun_position, Atmosphere, CameraAdaptation, ClearSkyMethod, ClearSkyRule,
+    Direction, IlluminationModel, LambertianOptions, MeterCheck, Normalisation, PerezParameters,
+    Profile, SeriesIndex, Site, SkyLuminance, SkyReference, SunOptions, PAPER_SKY_ELEMENT,
+    SUN_CSV_HEADER,
 };
 
 use crate::failure::Failure;
@@ -42,6 +44,14 @@ pub enum VisibilityCommand {
     /// north, topocentric, elevation and zenith corrected for refraction (unless
     /// --no-refraction) with the given or the standard atmosphere at the site's elevation.
     Sun(SunArgs),
+    /// Print the clear-sky luminance of a sky element for a site and times: Perez (eq. 11) ×
+    /// Krochmann's zenith luminance (eq. 13), eq. 12 — the daily profile of the paper's
+    /// Figs. 4–5 for the default element (north, 40° up), what a luminance meter aimed there
+    /// should read under a clear sky.
+    ///
+    /// CSV on stdout: time,sun_azimuth_deg,sun_elevation_deg,luminance_cd_m2 — the sun as
+    /// `visibility sun` gives it; the luminance empty while the sun is down.
+    Sky(SkyArgs),
     /// Lambertian confidence map of an image series: per pixel, Pearson's r between its
     /// clear-sky grey levels and an expected profile (paper § 4.3, Fig. 3).
     ///
@@ -59,6 +69,7 @@ pub enum VisibilityCommand {
 pub fn run(command: VisibilityCommand, ui: &Ui) -> Result<(), Failure> {
     match command {
         VisibilityCommand::Sun(args) => run_sun(args),
+        VisibilityCommand::Sky(args) => run_sky(args),
         VisibilityCommand::Lambertian(args) => run_lambertian(*args, ui),
         VisibilityCommand::Calibrate(args) => calibrate::run(*args, ui),
         VisibilityCommand::Estimate(args) => estimate::run(args, ui),
@@ -117,6 +128,21 @@ impl SunModelArgs {
 
 #[derive(Args)]
 pub struct SunArgs {
+    #[command(flatten)]
+    at: SiteTimesArgs,
+}
+
+#[derive(Args)]
+pub struct SkyArgs {
+    #[command(flatten)]
+    at: SiteTimesArgs,
+    #[command(flatten)]
+    sky: SkyModelArgs,
+}
+
+/// A site and the times at it, for `visibility sun` and `visibility sky`.
+#[derive(Args)]
+struct SiteTimesArgs {
     /// Latitude, degrees north (WGS 84).
     #[arg(long, allow_negative_numbers = true)]
     lat: f64,
@@ -136,26 +162,119 @@ pub struct SunArgs {
     sun: SunModelArgs,
 }
 
-fn run_sun(args: SunArgs) -> Result<(), Failure> {
-    let site = Site::new(args.lat, args.lon, args.elevation)
-        .map_err(|e| Failure::usage(format!("--lat/--lon/--elevation: {e}")))?;
-    let options = args.sun.options(args.elevation)?;
-    let times = match (&args.time, &args.times) {
-        (Some(t), _) => vec![parse_time(t).map_err(|e| Failure::usage(format!("--time: {e}")))?],
-        (None, Some(path)) => {
-            let text = std::fs::read_to_string(path).map_err(|e| {
-                Failure::usage(format!("cannot read --times '{}': {e}", path.display()))
-            })?;
-            parse_times_list(&path.display().to_string(), &text).map_err(Failure::bad_input)?
+impl SiteTimesArgs {
+    /// The site, the sun's options and the times.
+    fn read(&self) -> Result<(Site, SunOptions, Vec<DateTime<FixedOffset>>), Failure> {
+        let site = Site::new(self.lat, self.lon, self.elevation)
+            .map_err(|e| Failure::usage(format!("--lat/--lon/--elevation: {e}")))?;
+        let options = self.sun.options(self.elevation)?;
+        let times = match (&self.time, &self.times) {
+            (Some(t), _) => {
+                vec![parse_time(t).map_err(|e| Failure::usage(format!("--time: {e}")))?]
+            }
+            (None, Some(path)) => {
+                let text = std::fs::read_to_string(path).map_err(|e| {
+                    Failure::usage(format!("cannot read --times '{}': {e}", path.display()))
+                })?;
+                parse_times_list(&path.display().to_string(), &text).map_err(Failure::bad_input)?
+            }
+            (None, None) => unreachable!("clap requires --time or --times"),
+        };
+        Ok((site, options, times))
+    }
+}
+
+/// The clear sky's model: a sky element and Perez's coefficients (`visibility sky` and
+/// `visibility lambertian`).
+#[derive(Args)]
+struct SkyModelArgs {
+    /// The sky element: azimuth,elevation in degrees (default: north, 40° up, the paper's
+    /// luminance meter). For `lambertian`: the element of --profile sky-model, and the one
+    /// the luminance meter of the index's luminance_cd_m2 looks at.
+    #[arg(long, value_name = "AZ,EL", value_delimiter = ',')]
+    sky_element: Option<Vec<f64>>,
+    /// Perez coefficients a,b,c,d,e (default: the paper's clear sky; write
+    /// --perez=-1,-0.32,10,-3,0.45 with the '=' when the first is negative).
+    #[arg(
+        long,
+        value_name = "A,B,C,D,E",
+        value_delimiter = ',',
+        allow_negative_numbers = true
+    )]
+    perez: Option<Vec<f64>>,
+}
+
+impl SkyModelArgs {
+    fn element(&self) -> Result<Direction, Failure> {
+        let Some(v) = &self.sky_element else {
+            return Ok(PAPER_SKY_ELEMENT);
+        };
+        let &[az, el] = &v[..] else {
+            return Err(Failure::usage(format!(
+                "--sky-element {v:?}: expected azimuth,elevation in degrees"
+            )));
+        };
+        if !(az.is_finite() && el.is_finite() && (0.0..=90.0).contains(&el)) {
+            return Err(Failure::usage(format!(
+                "--sky-element {az},{el}: azimuth and an elevation in [0, 90] degrees"
+            )));
         }
-        (None, None) => unreachable!("clap requires --time or --times"),
-    };
+        Ok(Direction::from_deg(az.rem_euclid(360.0), el))
+    }
+
+    fn perez(&self) -> Result<PerezParameters, Failure> {
+        let Some(v) = &self.perez else {
+            return Ok(PerezParameters::CLEAR_SKY);
+        };
+        if v.len() != 5 || v.iter().any(|x| !x.is_finite()) {
+            return Err(Failure::usage(format!(
+                "--perez {v:?}: expected five finite coefficients a,b,c,d,e (write \
+                 --perez=-1,-0.32,10,-3,0.45 when the first is negative)"
+            )));
+        }
+        Ok(PerezParameters {
+            a: v[0],
+            b: v[1],
+            c: v[2],
+            d: v[3],
+            e: v[4],
+        })
+    }
+}
+
+fn run_sun(args: SunArgs) -> Result<(), Failure> {
+    let (site, options, times) = args.at.read()?;
     let mut out = String::from(SUN_CSV_HEADER);
     out.push('\n');
     for t in &times {
         let sun = sun_position(&site, t, &options).map_err(Failure::bad_input)?;
         out.push_str(&format_sun_csv_row(t, &sun));
         out.push('\n');
+    }
+    print!("{out}");
+    Ok(())
+}
+
+/// The header of `visibility sky`.
+const SKY_CSV_HEADER: &str = "time,sun_azimuth_deg,sun_elevation_deg,luminance_cd_m2";
+
+fn run_sky(args: SkyArgs) -> Result<(), Failure> {
+    let (element, perez) = (args.sky.element()?, args.sky.perez()?);
+    let (site, options, times) = args.at.read()?;
+    let profile = sky_element_profile(&site, &times, &element, &perez, &options)
+        .map_err(Failure::bad_input)?;
+    let mut out = String::from(SKY_CSV_HEADER);
+    out.push('\n');
+    for sample in profile {
+        let luminance = sample
+            .luminance_cd_m2
+            .map_or(String::new(), |l| format!("{l:.3}"));
+        out.push_str(&format!(
+            "{},{:.6},{:.6},{luminance}\n",
+            format_time(&sample.time),
+            sample.sun.azimuth_deg(),
+            sample.sun.elevation_deg()
+        ));
     }
     print!("{out}");
     Ok(())
@@ -260,25 +379,14 @@ pub struct LambertianArgs {
     /// Site elevation above sea level, metres (default: the pose's height, else 0).
     #[arg(long, allow_negative_numbers = true)]
     elevation: Option<f64>,
-    /// Sky element of --profile sky-model, and the one the luminance meter of the index's
-    /// luminance_cd_m2 looks at: azimuth,elevation in degrees (default: north, 40° up).
-    #[arg(long, value_name = "AZ,EL", value_delimiter = ',')]
-    sky_element: Option<Vec<f64>>,
+    #[command(flatten)]
+    sky: SkyModelArgs,
     /// Where luminance_cd_m2 is used (--profile luminance, --sky-reference luminance) and the
     /// site is known, clear-sky images whose reading disagrees with the clear-sky model of
     /// --sky-element by more than this (|ln(reading/model) − its median|: a cloud on the
     /// meter's element) are left out; 0 keeps them all.
     #[arg(long, default_value_t = MeterCheck::DEFAULT_TOLERANCE)]
     meter_tolerance: f64,
-    /// Perez coefficients a,b,c,d,e (default: the paper's clear sky; write
-    /// --perez=-1,-0.32,10,-3,0.45 with the '=' when the first is negative).
-    #[arg(
-        long,
-        value_name = "A,B,C,D,E",
-        value_delimiter = ',',
-        allow_negative_numbers = true
-    )]
-    perez: Option<Vec<f64>>,
     /// c = E_sky / E_sun of eqs. 19–20, for --profile normals (and the walls from which
     /// any-orientation reads its azimuths).
     #[arg(long, default_value_t = 0.2)]
@@ -324,39 +432,7 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
         Some(path) => Some(read_mask(path, width, height, 127.0).map_err(Failure::bad_input)?),
         None => None,
     };
-    let perez = match &args.perez {
-        Some(v) => {
-            if v.len() != 5 || v.iter().any(|x| !x.is_finite()) {
-                return Err(Failure::usage(format!(
-                    "--perez {v:?}: expected five finite coefficients a,b,c,d,e (write --perez=-1,-0.32,10,-3,0.45 when the first is negative)"
-                )));
-            }
-            PerezParameters {
-                a: v[0],
-                b: v[1],
-                c: v[2],
-                d: v[3],
-                e: v[4],
-            }
-        }
-        None => PerezParameters::CLEAR_SKY,
-    };
-    let element = match &args.sky_element {
-        Some(v) => {
-            let &[az, el] = &v[..] else {
-                return Err(Failure::usage(format!(
-                    "--sky-element {v:?}: expected azimuth,elevation in degrees"
-                )));
-            };
-            if !(az.is_finite() && el.is_finite() && (0.0..=90.0).contains(&el)) {
-                return Err(Failure::usage(format!(
-                    "--sky-element {az},{el}: azimuth and an elevation in [0, 90] degrees"
-                )));
-            }
-            Direction::from_deg(az.rem_euclid(360.0), el)
-        }
-        None => PAPER_SKY_ELEMENT,
-    };
+    let (element, perez) = (args.sky.element()?, args.sky.perez()?);
     let profile = match args.profile {
         ProfileName::Luminance => Profile::Luminance,
         ProfileName::SkyModel => Profile::SkyModel { element, perez },

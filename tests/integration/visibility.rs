@@ -769,6 +769,93 @@ fn issue6_bad_lambertian_input_exits_2_and_says_why() {
     assert!(!out.exists() && !out.parent().unwrap().exists());
 }
 
+/// `visibility sky`: the daily clear-sky profile of the paper's meter element (Figs. 4–5),
+/// as the library computes it, empty at night, peaking near solar noon; another element;
+/// bad model parameters refused.
+#[test]
+fn issue6_sky_prints_the_clear_sky_luminance_of_an_element() {
+    let dir = tempfile::tempdir().unwrap();
+    let times = dir.path().join("times.txt");
+    let lines: Vec<String> = (0..24)
+        .map(|h| format!("2024-10-10T{h:02}:00:00Z"))
+        .collect();
+    std::fs::write(&times, lines.join("\n")).unwrap();
+    let sky = |extra: &[&str]| {
+        let mut args: Vec<std::ffi::OsString> = [
+            "visibility",
+            "sky",
+            "--lat",
+            "48.77",
+            "--lon",
+            "2.01",
+            "--times",
+        ]
+        .iter()
+        .map(Into::into)
+        .collect();
+        args.push(times.clone().into());
+        args.extend(extra.iter().map(Into::into));
+        let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+        run(&refs)
+    };
+    let out = sky(&[]);
+    assert_success(&out);
+    let text = stdout(&out);
+    let mut rows = text.lines();
+    assert_eq!(
+        rows.next(),
+        Some("time,sun_azimuth_deg,sun_elevation_deg,luminance_cd_m2")
+    );
+    let site = Site::new(48.77, 2.01, 0.0).unwrap();
+    let mut profile = Vec::new();
+    for (row, line) in rows.zip(&lines) {
+        let f: Vec<&str> = row.split(',').collect();
+        assert_eq!(f[0], line);
+        let sun = sun_position(&site, &parse_time(line).unwrap(), &SunOptions::default()).unwrap();
+        assert!((f[2].parse::<f64>().unwrap() - sun.elevation_deg()).abs() < 1e-5);
+        match sky_luminance_cd_m2(
+            &PerezParameters::CLEAR_SKY,
+            &sun.direction(),
+            &PAPER_SKY_ELEMENT,
+        ) {
+            Some(l) => {
+                let printed: f64 = f[3].parse().unwrap();
+                assert!((printed - l).abs() <= 5e-4, "{line}: {printed} vs {l}");
+                profile.push(printed);
+            }
+            None => {
+                assert!(sun.elevation_deg() < 0.0 && f[3].is_empty(), "{row}");
+                profile.push(0.0);
+            }
+        }
+    }
+    assert_eq!(profile.len(), 24);
+    let peak = (0..24)
+        .max_by(|&a, &b| profile[a].total_cmp(&profile[b]))
+        .unwrap();
+    assert!(
+        (11..=12).contains(&peak),
+        "peak at {peak} h UTC: {profile:?}"
+    );
+    // Towards the sun's side of the sky, brighter at noon.
+    let south = sky(&["--sky-element", "180,40"]);
+    assert_success(&south);
+    let noon = |text: String| -> f64 {
+        text.lines()
+            .nth(13)
+            .unwrap()
+            .split(',')
+            .nth(3)
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    assert!(noon(stdout(&south)) > 2.0 * noon(text.clone()));
+    let bad = sky(&["--perez", "1,2,3,4"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(stderr(&bad).contains("--perez"), "{}", stderr(&bad));
+}
+
 /// NREL's SPA test case (Reda & Andreas 2004, Table A5.1).
 #[test]
 fn issue6_sun_position_matches_nrel_test_case() {
