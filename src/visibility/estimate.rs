@@ -20,7 +20,7 @@ use crate::progress::Ui;
 const CHUNK_PER_THREAD: usize = 4;
 
 /// The header of estimates.csv.
-pub const ESTIMATES_HEADER: &str =
+const ESTIMATES_HEADER: &str =
     "file,time,m,visibility_m,visibility_low_m,visibility_high_m,flag,m_scene,noise_floor";
 
 /// Estimate the visibility of every image of a series with a calibrated model.

@@ -8,13 +8,12 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use sitecast_output::OutputSet;
 use sitecast_plot::{scatter, Series, SeriesStyle, Size};
+use sitecast_report::{parse_estimates, Estimates};
 use sitecast_visibility::evaluation::{table1, table1_csv, table1_markdown, Scored};
 use sitecast_visibility::model::Flag;
 use sitecast_visibility::model_file::ModelFile;
-use sitecast_visibility::series::split_csv_line;
 
 use super::calibrate::read_series;
-use super::estimate::ESTIMATES_HEADER;
 use crate::failure::Failure;
 
 /// Evaluate estimates against the index's ground truth: the paper's Table 1.
@@ -41,55 +40,12 @@ pub struct EvaluateArgs {
     out: PathBuf,
 }
 
-/// One row of estimates.csv.
-struct Row {
-    file: String,
-    m_scene: f64,
-    estimate_m: f64,
-    flag: Flag,
-}
-
-fn read_estimates(path: &Path) -> Result<Vec<Row>, Failure> {
+/// estimates.csv, read as the site report reads it (rows flagged `error: …` have nothing to
+/// score).
+fn read_estimates(path: &Path) -> Result<Estimates, Failure> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| Failure::usage(format!("cannot read estimates '{}': {e}", path.display())))?;
-    let mut lines = text.lines();
-    if lines.next().map(str::trim) != Some(ESTIMATES_HEADER) {
-        return Err(Failure::usage(format!(
-            "estimates '{}': the first line must be {ESTIMATES_HEADER}",
-            path.display()
-        )));
-    }
-    let mut rows = Vec::new();
-    for (n, line) in lines.enumerate() {
-        let bad = |why: &str| {
-            Failure::usage(format!(
-                "estimates '{}' line {}: {why}",
-                path.display(),
-                n + 2
-            ))
-        };
-        let f = split_csv_line(line).map_err(|e| bad(&e))?;
-        if f.len() < 9 {
-            return Err(bad("expected 9 fields"));
-        }
-        let flag = match f[6].as_str() {
-            "ok" => Flag::Ok,
-            "above_range" => Flag::AboveRange,
-            "below_range" => Flag::BelowRange,
-            _ => continue, // an unreadable image: nothing to score
-        };
-        let num = |i: usize| {
-            f[i].parse::<f64>()
-                .map_err(|_| bad(&format!("field {} is not a number", i + 1)))
-        };
-        rows.push(Row {
-            file: f[0].clone(),
-            m_scene: num(7)?,
-            estimate_m: num(3)?,
-            flag,
-        });
-    }
-    Ok(rows)
+    parse_estimates(&text, path).map_err(Failure::bad_input)
 }
 
 pub fn run(args: EvaluateArgs) -> Result<(), Failure> {
@@ -113,13 +69,14 @@ pub fn run(args: EvaluateArgs) -> Result<(), Failure> {
         )));
     }
     let scored: Vec<(Scored, f64)> = estimates
+        .rows
         .iter()
         .filter_map(|r| {
             truth.get(r.file.as_str()).map(|&t| {
                 (
                     Scored {
                         truth_m: t,
-                        estimate_m: r.estimate_m,
+                        estimate_m: r.visibility_m,
                         flag: r.flag,
                     },
                     r.m_scene,

@@ -27,6 +27,8 @@ pub struct EstimateRow {
     pub high_m: f64,
     /// What the value means.
     pub flag: Flag,
+    /// The scene contrast m_s = √(m² − f²) the estimate was inverted from.
+    pub m_scene: f64,
     /// The camera's noise floor f of this image, descriptor units.
     pub noise_floor: f64,
 }
@@ -191,13 +193,14 @@ fn each_line<'a, T>(
 /// Parses estimates.csv text; `path` names it in errors.
 pub fn parse_estimates(text: &str, path: &Path) -> Result<Estimates, ReportError> {
     let csv = Csv::new(text, path)?;
-    let [file, time, v, low, high, flag, floor] = csv.find([
+    let [file, time, v, low, high, flag, m_scene, floor] = csv.find([
         "file",
         "time",
         "visibility_m",
         "visibility_low_m",
         "visibility_high_m",
         "flag",
+        "m_scene",
         "noise_floor",
     ])?;
     let mut errors = 0;
@@ -226,6 +229,7 @@ pub fn parse_estimates(text: &str, path: &Path) -> Result<Estimates, ReportError
             low_m: f.number(low, "visibility_low_m")?,
             high_m: f.number(high, "visibility_high_m")?,
             flag,
+            m_scene: f.number(m_scene, "m_scene")?,
             noise_floor: f.number(floor, "noise_floor")?,
         }))
     })?;
