@@ -43,7 +43,7 @@ pub enum VisibilityCommand {
     /// CSV on stdout: time,azimuth_deg,elevation_deg,zenith_deg — azimuth clockwise from
     /// north, topocentric, elevation and zenith corrected for refraction (unless
     /// --no-refraction) with the given or the standard atmosphere at the site's elevation.
-    Sun(SunArgs),
+    Sun(SiteTimesArgs),
     /// Print the clear-sky luminance of a sky element for a site and times: Perez (eq. 11) ×
     /// Krochmann's zenith luminance (eq. 13), eq. 12 — the daily profile of the paper's
     /// Figs. 4–5 for the default element (north, 40° up), what a luminance meter aimed there
@@ -127,12 +127,6 @@ impl SunModelArgs {
 }
 
 #[derive(Args)]
-pub struct SunArgs {
-    #[command(flatten)]
-    at: SiteTimesArgs,
-}
-
-#[derive(Args)]
 pub struct SkyArgs {
     #[command(flatten)]
     at: SiteTimesArgs,
@@ -142,7 +136,7 @@ pub struct SkyArgs {
 
 /// A site and the times at it, for `visibility sun` and `visibility sky`.
 #[derive(Args)]
-struct SiteTimesArgs {
+pub struct SiteTimesArgs {
     /// Latitude, degrees north (WGS 84).
     #[arg(long, allow_negative_numbers = true)]
     lat: f64,
@@ -242,8 +236,8 @@ impl SkyModelArgs {
     }
 }
 
-fn run_sun(args: SunArgs) -> Result<(), Failure> {
-    let (site, options, times) = args.at.read()?;
+fn run_sun(args: SiteTimesArgs) -> Result<(), Failure> {
+    let (site, options, times) = args.read()?;
     let mut out = String::from(SUN_CSV_HEADER);
     out.push('\n');
     for t in &times {

@@ -605,31 +605,26 @@ pub fn read_luminance(
     decode_checked(path, expected, Vec::new()).map(|decoded| luminance_of(&decoded))
 }
 
-/// Decodes the image at `path`, refusing one whose size is not `expected` — from the header
-/// when it can be read, before decoding, else after.
 /// A YCbCr or grey JPEG's luma Y′ alone, as it is coded (`None` for other colour spaces,
 /// left to the generic decoder): the chroma is neither transformed nor upsampled, nor the
 /// colour recombined, which halves the decoding of a colour image. Y′ is BT.601's weighted
 /// sum of the gamma-encoded R′G′B′ (0.299, 0.587, 0.114), where other colour formats get
 /// Rec. 709's ([`REC709_WEIGHTS`]); both are luma, and a series is one format.
 fn decode_jpeg_luma(
+    bytes: &[u8],
     path: &Path,
     expected: Option<(u32, u32)>,
     buffer: &mut Vec<u8>,
 ) -> Result<Option<image::DynamicImage>, ImageError> {
     use zune_core::colorspace::ColorSpace;
-    let unreadable = |reason: String| ImageError::Unreadable {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let bytes = std::fs::read(path).map_err(|e| unreadable(e.to_string()))?;
+    let unreadable = |reason: String| unreadable(path, reason);
     let options = zune_core::options::DecoderOptions::default()
         .set_strict_mode(false)
         .set_max_width(usize::MAX)
         .set_max_height(usize::MAX)
         .jpeg_set_out_colorspace(ColorSpace::Luma);
     let mut decoder = zune_jpeg::JpegDecoder::new_with_options(
-        zune_core::bytestream::ZCursor::new(bytes.as_slice()),
+        zune_core::bytestream::ZCursor::new(bytes),
         options,
     );
     decoder
@@ -667,20 +662,38 @@ fn decode_checked(
     expected: Option<(u32, u32)>,
     mut buffer: Vec<u8>,
 ) -> Result<image::DynamicImage, ImageError> {
-    use image::ImageDecoder;
-    let unreadable = |reason: String| ImageError::Unreadable {
-        path: path.to_path_buf(),
-        reason,
-    };
+    use std::io::Read;
+    let unreadable = |reason: String| unreadable(path, reason);
     let reader = image::ImageReader::open(path)
         .map_err(|e| unreadable(e.to_string()))?
         .with_guessed_format()
         .map_err(|e| unreadable(e.to_string()))?;
-    if reader.format() == Some(image::ImageFormat::Jpeg) {
-        if let Some(luma) = decode_jpeg_luma(path, expected, &mut buffer)? {
-            return Ok(luma);
-        }
+    if reader.format() != Some(image::ImageFormat::Jpeg) {
+        return decode_with(reader, path, expected, buffer);
     }
+    // A JPEG is read once, for its luma or else for the generic decoder.
+    let mut bytes = Vec::new();
+    reader
+        .into_inner()
+        .read_to_end(&mut bytes)
+        .map_err(|e| unreadable(e.to_string()))?;
+    if let Some(luma) = decode_jpeg_luma(&bytes, path, expected, &mut buffer)? {
+        return Ok(luma);
+    }
+    let reader =
+        image::ImageReader::with_format(std::io::Cursor::new(bytes), image::ImageFormat::Jpeg);
+    decode_with(reader, path, expected, buffer)
+}
+
+/// [`decode_checked`] with the image crate's decoder for `reader`'s format.
+fn decode_with<R: std::io::BufRead + std::io::Seek>(
+    reader: image::ImageReader<R>,
+    path: &Path,
+    expected: Option<(u32, u32)>,
+    mut buffer: Vec<u8>,
+) -> Result<image::DynamicImage, ImageError> {
+    use image::ImageDecoder;
+    let unreadable = |reason: String| unreadable(path, reason);
     let decoder = reader
         .into_decoder()
         .map_err(|e| unreadable(e.to_string()))?;
@@ -700,6 +713,14 @@ fn decode_checked(
             .ok_or_else(|| unreadable("the decoder returned a short image".into()));
     }
     image::DynamicImage::from_decoder(decoder).map_err(|e| unreadable(e.to_string()))
+}
+
+/// [`ImageError::Unreadable`] for `path`.
+fn unreadable(path: &Path, reason: String) -> ImageError {
+    ImageError::Unreadable {
+        path: path.to_path_buf(),
+        reason,
+    }
 }
 
 fn wrong_size(path: &Path, got: (u32, u32), expected: (u32, u32)) -> ImageError {
