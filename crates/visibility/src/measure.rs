@@ -5,7 +5,9 @@ use std::path::{Path, PathBuf};
 
 use sitecast_depth::raster::{read_f32_tiff, read_mask};
 
-use crate::contrast::{descriptor, gradient_magnitude, ContrastError, Descriptor, Weights};
+use crate::contrast::{
+    descriptor, gradient_energy, series_saturation, top_spike, ContrastError, Descriptor, Weights,
+};
 use crate::model::DepthModel;
 use crate::series::read_luminance;
 
@@ -206,8 +208,8 @@ pub fn measure(path: &Path, weights: &Weights, gamma: f32) -> Result<Descriptor,
     })
 }
 
-/// The descriptor of the image at `path` and its per-pixel gradient over A∞ (for the
-/// pixel-wise model's clear-sky contrasts), linearised with `gamma`.
+/// The descriptor of the image at `path` and its per-pixel gradient energy over A∞² (for the
+/// pixel-wise model's contrasts), linearised with `gamma`.
 pub fn measure_with_gradient(
     path: &Path,
     weights: &Weights,
@@ -218,10 +220,29 @@ pub fn measure_with_gradient(
         path: path.to_path_buf(),
         source,
     })?;
-    let scale = 1.0 / d.sky_intensity as f32;
-    let g = gradient_magnitude(&image, weights.width, weights.height)
+    let scale = (1.0 / (d.sky_intensity * d.sky_intensity)) as f32;
+    let g = gradient_energy(&image, weights.width, weights.height)
         .into_iter()
         .map(|g| g * scale)
         .collect();
     Ok((d, g))
+}
+
+/// Images of a series whose histograms are looked at for its saturation level.
+pub const SATURATION_SAMPLE: usize = 24;
+
+/// The saturation level of a series (grey level as a fraction of full scale, as the images
+/// store it), from the histogram spikes of up to [`SATURATION_SAMPLE`] images spread evenly
+/// over `paths` ([`series_saturation`]); unreadable images are passed over (they are reported
+/// when they are measured).
+pub fn detect_series_saturation(paths: &[&Path], size: (u32, u32)) -> Option<f32> {
+    use rayon::prelude::*;
+    let step = paths.len().div_ceil(SATURATION_SAMPLE).max(1);
+    let spikes: Vec<Option<f32>> = paths
+        .par_iter()
+        .step_by(step)
+        .filter_map(|p| read_luminance(p, Some(size)).ok())
+        .map(|image| top_spike(&image.values))
+        .collect();
+    series_saturation(&spikes)
 }
