@@ -19,7 +19,7 @@ pub struct EstimateRow {
     pub file: String,
     /// When it was taken.
     pub time: DateTime<FixedOffset>,
-    /// The estimate, or the bound the flag says, metres.
+    /// The point estimate, metres (inside what the flag allows).
     pub visibility_m: f64,
     /// The 95 % interval, metres (the upper end is infinite above the range).
     pub low_m: f64,
@@ -31,6 +31,9 @@ pub struct EstimateRow {
     pub m_scene: f64,
     /// The camera's noise floor f of this image, descriptor units.
     pub noise_floor: f64,
+    /// The bound a flagged row names (V ≥ it above the range, V ≤ it below), metres; `None`
+    /// on `ok` rows and in files written before the column existed.
+    pub bound_m: Option<f64>,
 }
 
 /// estimates.csv: the estimates, and the number of rows flagged `error: …` (images that could
@@ -203,6 +206,7 @@ pub fn parse_estimates(text: &str, path: &Path) -> Result<Estimates, ReportError
         "m_scene",
         "noise_floor",
     ])?;
+    let bound = csv.columns.iter().position(|c| c == "bound_m");
     let mut errors = 0;
     let rows = each_line(&csv, |f| {
         let flag = match f.get(flag)? {
@@ -231,6 +235,10 @@ pub fn parse_estimates(text: &str, path: &Path) -> Result<Estimates, ReportError
             flag,
             m_scene: f.number(m_scene, "m_scene")?,
             noise_floor: f.number(floor, "noise_floor")?,
+            bound_m: match bound {
+                Some(at) if !f.get(at)?.is_empty() => Some(f.number(at, "bound_m")?),
+                _ => None,
+            },
         }))
     })?;
     Ok(Estimates { rows, errors })

@@ -17,7 +17,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::{DepthModel, VisibilityModel};
+use crate::model::{rms_attenuation, DepthModel, VisibilityModel};
 
 /// An image with a known visibility and its measured scene contrast (noise floor removed).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,7 +141,7 @@ pub fn calibrate_labelled_with(
 fn profile(depth: &DepthModel, used: &[Labelled]) -> (f64, f64) {
     let logs: Vec<f64> = used
         .iter()
-        .map(|s| s.scene_contrast.ln() - depth.attenuation(s.visibility_m).ln())
+        .map(|s| s.scene_contrast.ln() - rms_attenuation(depth, s.visibility_m).ln())
         .collect();
     let mean = logs.iter().sum::<f64>() / logs.len() as f64;
     (mean, logs.iter().map(|l| (l - mean).powi(2)).sum())
@@ -207,7 +207,7 @@ pub fn calibrate_fog_free(
     let mut deviations: Vec<f64> = c.iter().map(|m| (m - median).abs()).collect();
     deviations.sort_by(f64::total_cmp);
     let rho = (1.4826 * deviations[deviations.len() / 2] / median).max(1e-3);
-    let a = depth.attenuation(clear_visibility_m);
+    let a = rms_attenuation(&depth, clear_visibility_m);
     let n = c.len() as f64;
     Ok(Calibration {
         model: VisibilityModel {

@@ -1,22 +1,28 @@
 //! Visibility models m(V) and their inversion (paper eqs. 7, 10, 28).
 //!
-//! With Lambertian targets (eq. 7) the scene contrast is m_s(V) = Δρ̄ · E_ψ[e^(−3d/V)]: the
-//! mean albedo difference times the *attenuation* A(V) = ∫ ψ(d) e^(−3d/V) dd of the scene's
-//! depth distribution ψ (eq. 10). A(V) rises from 0 (V → 0) to 1 (V → ∞), so it is inverted
-//! by bisection in ln V. The depth models:
+//! With Lambertian targets (eq. 7) a pixel's contrast is Δρ e^(−3d/V). The descriptor is the
+//! RMS gradient ([`crate::contrast`]): its square, the gradient energy, weighs each pixel's
+//! squared contrast, so the scene contrast is m_s(V) = Δρ̄ · √E_ψ[e^(−6d/V)] — eq. 10 in its
+//! energy form, Δρ̄ the RMS albedo difference. E_ψ[e^(−6d/V)] is the *attenuation*
+//! A(V′) = ∫ ψ(d) e^(−3d/V′) dd of the scene's depth distribution ψ at V′ = V/2, so
+//! m_s(V) = Δρ̄ √A(V/2) ([`rms_attenuation`]; derivation in `docs/contrast-descriptor.md`).
+//! A rises from 0 (V → 0) to 1 (V → ∞) and is inverted in ln V by regula falsi (Illinois).
+//! The depth models:
 //! - exponential ψ(d) = η e^(−ηd) truncated at the scene's largest range D (the fit of
-//!   `sitecast depth`): A = φ((η + k) D) / φ(η D) with k = 3/V and φ(z) = (1 − e^(−z))/z — for
-//!   D → ∞ this is the paper's η / (η + 3/V) (eq. 28);
+//!   `sitecast depth`): A = φ((η + k) D) / φ(η D) with k = 3/V′ and φ(z) = (1 − e^(−z))/z — for
+//!   D → ∞ this is the paper's η / (η + 3/V′) (eq. 28);
 //! - uniform on [0, D]: A = φ(k D);
 //! - the empirical depth histogram: A = Σ p_j e^(−k a_j) φ(k w_j) over bins [a_j, a_j + w_j];
-//! - pixel-wise (beyond the paper): each Lambertian pixel's own depth dᵢ and clear-sky
-//!   contrast cᵢ, A = Σ qᵢ e^(−k dᵢ) with qᵢ = wᵢ cᵢ / Σ wᵢ cᵢ — the descriptor's own sum, pixel
+//! - pixel-wise (beyond the paper): each Lambertian pixel's own depth dᵢ and contrast energy
+//!   cᵢ at V = ∞, A = Σ qᵢ e^(−k dᵢ) with qᵢ = wᵢ cᵢ / Σ wᵢ cᵢ — the descriptor's own sum, pixel
 //!   by pixel.
 //!
 //! Beyond the scene's depth range the contrast barely changes with V: with a relative
-//! uncertainty ρ of the measured contrast, an image whose 95 % interval reaches A = 1 can only
-//! say "V > V_low" ([`Flag::AboveRange`]); one at the noise floor only "V < V_high"
-//! ([`Flag::BelowRange`]).
+//! uncertainty ρ of the measured contrast, an image whose 95 % interval reaches the contrast
+//! at V = ∞ can only say "V ≥ the measurable limit" ([`Flag::AboveRange`]); one at the noise
+//! floor only "V ≤ the smallest V the scene can tell" ([`Flag::BelowRange`]). Either way the
+//! estimate names that bound, and its value is the point estimate on the side the bound
+//! allows ([`flagged_point_estimate`]), never a value the flag excludes.
 
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +30,40 @@ use serde::{Deserialize, Serialize};
 pub const V_MIN_M: f64 = 1.0;
 /// See [`V_MIN_M`].
 pub const V_MAX_M: f64 = 1.0e6;
+
+/// The range a flagged estimate's point value is taken in, metres: the range a visibility
+/// meter reports (WMO's 10 m to 20 km, from 20 m: fog denser than that is not observed on
+/// roads). Beyond its bound an image tells nothing more, so the value is the one that
+/// minimises the expected relative error over what is left of this range
+/// ([`flagged_point_estimate`]).
+pub const REPORTED_RANGE_M: (f64, f64) = (20.0, 20_000.0);
+
+/// The Koschmieder factor of V = 3/β (eq. 3): a 5 % contrast threshold, −ln 0.05 ≈ 3.
+pub const KOSCHMIEDER: f64 = 3.0;
+
+/// The two-sided 95 % quantile of the normal law.
+pub const Z_95: f64 = 1.96;
+
+/// The RMS contrast's attenuation √E_ψ[e^(−6d/V)] = √A(V/2) (eq. 10, energy form; module
+/// documentation): the scene contrast at V over the contrast at V = ∞.
+pub fn rms_attenuation(depth: &DepthModel, visibility_m: f64) -> f64 {
+    depth.attenuation(visibility_m / 2.0).sqrt()
+}
+
+/// The point estimate of an image that only bounds V to `[low, high]` (metres, `high` may be
+/// infinite): with no further information, V is taken log-uniform on what
+/// [`REPORTED_RANGE_M`] leaves of that interval, and the value minimising the expected
+/// relative error E|x − V|/V is the weighted median of the density ∝ 1/V², that is the
+/// harmonic mean 2ab/(a + b) of the interval's ends a, b. When the bound lies outside the
+/// reported range the bound itself is returned.
+pub fn flagged_point_estimate(low_m: f64, high_m: f64) -> f64 {
+    let (range_low, range_high) = REPORTED_RANGE_M;
+    let (a, b) = (low_m.max(range_low), high_m.min(range_high));
+    if a >= b {
+        return if low_m >= range_high { low_m } else { high_m };
+    }
+    2.0 * a * b / (a + b)
+}
 
 /// The depth distribution ψ behind a model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,7 +112,7 @@ pub(crate) fn phi(z: f64) -> f64 {
 impl DepthModel {
     /// A(V) = E_ψ[e^(−3d/V)], in (0, 1], increasing in V.
     pub fn attenuation(&self, visibility_m: f64) -> f64 {
-        let k = 3.0 / visibility_m;
+        let k = KOSCHMIEDER / visibility_m;
         match self {
             DepthModel::Exponential {
                 eta_per_m,
@@ -190,9 +230,10 @@ impl DepthModel {
 pub enum Flag {
     /// A value with a finite interval.
     Ok,
-    /// V is above what the scene can measure: `visibility_m` is a lower bound.
+    /// V is at least the measurable limit (`bound_m`).
     AboveRange,
-    /// The contrast is at the camera's noise floor: `visibility_m` is an upper bound.
+    /// The contrast is at the camera's noise floor: V is at most `bound_m`, the smallest V
+    /// the scene can tell.
     BelowRange,
 }
 
@@ -210,7 +251,7 @@ impl Flag {
 /// One visibility estimate with its 95 % interval.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
-    /// The estimate (or the bound, see `flag`), metres.
+    /// The point estimate, metres: always inside what the flag allows.
     pub visibility_m: f64,
     /// Lower end of the interval, metres.
     pub low_m: f64,
@@ -218,10 +259,12 @@ pub struct Estimate {
     pub high_m: f64,
     /// What the value means.
     pub flag: Flag,
+    /// The bound a flagged estimate names: V ≥ it (`above_range`) or V ≤ it (`below_range`).
+    pub bound_m: Option<f64>,
 }
 
-/// A calibrated model: m_s(V) = `contrast_scale` · A(V), with the relative uncertainty of a
-/// measured m_s.
+/// A calibrated model: m_s(V) = `contrast_scale` · √A(V/2), with the relative uncertainty
+/// of a measured m_s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VisibilityModel {
     /// ψ.
@@ -235,58 +278,58 @@ pub struct VisibilityModel {
 impl VisibilityModel {
     /// m_s(V).
     pub fn contrast(&self, visibility_m: f64) -> f64 {
-        self.contrast_scale * self.depth.attenuation(visibility_m)
+        self.contrast_scale * rms_attenuation(&self.depth, visibility_m)
     }
 
     /// Inverts a measured scene contrast `m_s` (noise floor removed) with its `noise_floor`
     /// (descriptor units) into V and its 95 % interval (m_s ± 1.96 ρ m_s).
     pub fn estimate(&self, m_s: f64, noise_floor: f64) -> Estimate {
-        let spread = 1.96 * self.relative_sigma;
-        let a = m_s / self.contrast_scale;
+        let spread = Z_95 * self.relative_sigma;
         let (a_min, a_max) = (
-            self.depth.attenuation(V_MIN_M),
-            self.depth.attenuation(V_MAX_M),
+            self.depth.attenuation(V_MIN_M / 2.0),
+            self.depth.attenuation(V_MAX_M / 2.0),
         );
-        let invert = |x: f64| {
-            if x >= a_max {
+        // The V whose contrast is `c`: A(V/2) = (c / Δρ̄)².
+        let invert = |c: f64| {
+            let a = (c.max(0.0) / self.contrast_scale).powi(2);
+            if a >= a_max {
                 f64::INFINITY
-            } else if x <= a_min {
+            } else if a <= a_min {
                 V_MIN_M
             } else {
-                self.depth
-                    .invert_between(x, a_min, a_max)
-                    .unwrap_or(V_MIN_M)
+                2.0 * self
+                    .depth
+                    .invert_between(a, a_min, a_max)
+                    .unwrap_or(V_MIN_M / 2.0)
             }
         };
         if m_s.is_nan() || m_s <= 0.0 {
-            // At the floor: the scene's contrast is lost in the noise. The best the image
-            // says is that V is below the V whose contrast equals the floor.
-            let bound = invert(noise_floor / self.contrast_scale);
+            // At the floor: the scene's contrast is lost in the noise. The image says that V
+            // is at most the V whose contrast equals the floor.
+            let bound = invert(noise_floor);
             return Estimate {
-                visibility_m: bound,
+                visibility_m: flagged_point_estimate(V_MIN_M, bound),
                 low_m: V_MIN_M,
                 high_m: bound,
                 flag: Flag::BelowRange,
+                bound_m: Some(bound),
             };
         }
         let (low, mid, high) = (
-            invert(a * (1.0 - spread)),
-            invert(a),
-            invert(a * (1.0 + spread)),
+            invert(m_s * (1.0 - spread)),
+            invert(m_s),
+            invert(m_s * (1.0 + spread)),
         );
         if high.is_infinite() {
-            // Even the low end may be above the asymptote: then all the image says is that V
-            // is beyond the measurable limit.
-            let bound = if low.is_finite() {
-                low
-            } else {
-                self.measurable_limit_m()
-            };
+            // The interval reaches V = ∞, that is m_s (1 + 1.96 ρ) ≥ Δρ̄, that is V̂ ≥ the
+            // measurable limit: all the image says is that V is at least that limit.
+            let bound = self.measurable_limit_m();
             return Estimate {
-                visibility_m: bound,
-                low_m: bound,
+                visibility_m: flagged_point_estimate(bound, f64::INFINITY),
+                low_m: low.min(bound),
                 high_m: f64::INFINITY,
                 flag: Flag::AboveRange,
+                bound_m: Some(bound),
             };
         }
         Estimate {
@@ -294,14 +337,15 @@ impl VisibilityModel {
             low_m: low,
             high_m: high,
             flag: Flag::Ok,
+            bound_m: None,
         }
     }
 
     /// The largest V this model can tell from infinity: where m_s (1 + 1.96 ρ) reaches the
     /// contrast at infinite visibility.
     pub fn measurable_limit_m(&self) -> f64 {
-        let a = 1.0 / (1.0 + 1.96 * self.relative_sigma);
-        self.depth.invert(a).unwrap_or(V_MAX_M)
+        let a = (1.0 / (1.0 + Z_95 * self.relative_sigma)).powi(2);
+        self.depth.invert(a).map_or(V_MAX_M, |v| 2.0 * v)
     }
 }
 
@@ -437,13 +481,71 @@ mod tests {
         let limit = model.measurable_limit_m();
         let e = model.estimate(model.contrast(3.0 * limit), floor);
         assert_eq!(e.flag, Flag::AboveRange);
-        assert!(e.visibility_m < 3.0 * limit && e.high_m.is_infinite());
+        let bound = e.bound_m.unwrap();
+        assert!(bound == limit && e.high_m.is_infinite());
+        // Issue 14: the value is never inside the range the flag excludes.
+        assert!(e.visibility_m >= bound);
+        assert_eq!(e.visibility_m, flagged_point_estimate(bound, f64::INFINITY));
         // A contrast above the model's asymptote: V beyond the measurable limit.
         let e = model.estimate(1.5 * model.contrast_scale, floor);
         assert_eq!(e.flag, Flag::AboveRange);
-        assert_eq!(e.visibility_m, limit);
+        assert_eq!(e.bound_m, Some(limit));
+        assert!(e.visibility_m >= limit);
         let e = model.estimate(0.0, floor);
         assert_eq!(e.flag, Flag::BelowRange);
-        assert!(e.visibility_m > 0.0 && e.visibility_m < 100.0);
+        let bound = e.bound_m.unwrap();
+        assert!(bound > 0.0 && bound < 100.0, "{bound}");
+        assert!(e.visibility_m <= bound && e.visibility_m > 0.0);
+        // The bound is where the model's contrast meets the floor.
+        let floor = 0.01;
+        let bound = model.estimate(0.0, floor).bound_m.unwrap();
+        assert!((model.contrast(bound) / floor - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn issue_14_flagged_values_minimise_the_expected_relative_error() {
+        // Log-uniform V on [a, b]: E|x − V|/V by quadrature is smallest at 2ab / (a + b).
+        let (a, b) = (2000.0f64, 20000.0f64);
+        let expected = |x: f64| {
+            let n = 20_000;
+            (0..n)
+                .map(|i| {
+                    let v = a * (b / a).powf((i as f64 + 0.5) / n as f64);
+                    (x - v).abs() / v
+                })
+                .sum::<f64>()
+                / n as f64
+        };
+        let best = flagged_point_estimate(a, f64::INFINITY);
+        assert!((best - 2.0 * a * b / (a + b)).abs() < 1e-9);
+        for x in [0.9 * best, 1.1 * best] {
+            assert!(expected(x) > expected(best));
+        }
+        assert_eq!(flagged_point_estimate(30_000.0, f64::INFINITY), 30_000.0);
+        assert_eq!(flagged_point_estimate(1.0, 10.0), 10.0);
+        let low = flagged_point_estimate(1.0, 60.0);
+        assert!((low - 2.0 * 20.0 * 60.0 / 80.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_energy_form_inverts_exactly() {
+        let model = VisibilityModel {
+            depth: DepthModel::Pixelwise {
+                depths_m: vec![40.0, 300.0, 2000.0],
+                weights: vec![0.5, 0.3, 0.2],
+            },
+            contrast_scale: 0.1,
+            relative_sigma: 0.05,
+        };
+        for v in [60.0, 700.0, 3000.0] {
+            let direct: f64 = [(40.0f64, 0.5), (300.0, 0.3), (2000.0, 0.2)]
+                .iter()
+                .map(|(d, p)| p * (-6.0 * d / v).exp())
+                .sum::<f64>()
+                .sqrt();
+            assert!((model.contrast(v) / 0.1 - direct).abs() < 1e-12);
+            let e = model.estimate(model.contrast(v), 1e-4);
+            assert!((e.visibility_m / v - 1.0).abs() < 1e-9, "{v}: {e:?}");
+        }
     }
 }

@@ -31,6 +31,10 @@ pub struct ModelInputs {
     /// The camera's gamma: grey levels (0 to 1) are raised to it before the descriptor.
     #[serde(default = "linear")]
     pub gamma: f32,
+    /// Grey levels (0 to 1 of full scale, before gamma) at or above this are saturated; `None`:
+    /// detected on each image ([`crate::contrast::detect_saturation`]).
+    #[serde(default)]
+    pub saturation: Option<f32>,
     /// The calibration images and index, for the record.
     pub images: PathBuf,
     /// See `images`.
