@@ -21,15 +21,17 @@ const CHUNK_PER_THREAD: usize = 4;
 
 /// The header of estimates.csv.
 const ESTIMATES_HEADER: &str =
-    "file,time,m,visibility_m,visibility_low_m,visibility_high_m,flag,m_scene,noise_floor";
+    "file,time,m,visibility_m,visibility_low_m,visibility_high_m,flag,m_scene,noise_floor,bound_m";
 
 /// Estimate the visibility of every image of a series with a calibrated model.
 ///
 /// Writes estimates.csv: file,time,m,visibility_m,visibility_low_m,visibility_high_m,flag
-/// (then m_scene and noise_floor). Where V is beyond what the scene can measure,
-/// visibility_m holds the bound and flag says above_range (or below_range at the camera's
-/// noise floor); an unreadable image gets a row flagged error: with the reason (rows the
-/// index itself could not use come last).
+/// (then m_scene, noise_floor and bound_m). visibility_m is always the point estimate. Where
+/// V is beyond what the scene can measure, flag says above_range (V ≥ bound_m, the measurable
+/// limit) or below_range (the contrast is at the camera's noise floor: V ≤ bound_m, the
+/// smallest V the scene can tell), and visibility_m is then the value that minimises the
+/// expected relative error on the side of the bound the flag allows; an unreadable image gets
+/// a row flagged error: with the reason (rows the index itself could not use come last).
 #[derive(Args)]
 pub struct EstimateArgs {
     /// model.json from `sitecast visibility calibrate`.
@@ -54,6 +56,8 @@ pub fn run(args: EstimateArgs, ui: &Ui) -> Result<(), Failure> {
         &inputs.lambertian,
         inputs.lambertian_threshold,
         inputs.sky_region,
+        inputs.saturation,
+        inputs.gamma,
     )?;
     let series = read_series(&args.index, &args.images)?;
     let model = &model_file.calibration.model;
@@ -73,7 +77,7 @@ pub fn run(args: EstimateArgs, ui: &Ui) -> Result<(), Failure> {
                             let m_s = d.scene_contrast();
                             let e = model.estimate(m_s, d.noise_floor);
                             let line = format!(
-                                "{},{},{:.6e},{:.1},{:.1},{:.1},{},{:.6e},{:.6e}",
+                                "{},{},{:.6e},{:.1},{:.1},{:.1},{},{:.6e},{:.6e},{}",
                                 csv_field(&row.file),
                                 time,
                                 d.m,
@@ -82,13 +86,14 @@ pub fn run(args: EstimateArgs, ui: &Ui) -> Result<(), Failure> {
                                 e.high_m,
                                 e.flag.as_str(),
                                 m_s,
-                                d.noise_floor
+                                d.noise_floor,
+                                e.bound_m.map_or(String::new(), |b| format!("{b:.1}"))
                             );
                             (line, Some(e.flag))
                         }
                         Err(err) => {
                             let line = format!(
-                                "{},{},,,,,{},,",
+                                "{},{},,,,,{},,,",
                                 csv_field(&row.file),
                                 time,
                                 csv_field(&format!("error: {err}"))
@@ -115,7 +120,7 @@ pub fn run(args: EstimateArgs, ui: &Ui) -> Result<(), Failure> {
             errors += 1;
             writeln!(
                 out,
-                "{},,,,,,{},,",
+                "{},,,,,,{},,,",
                 csv_field(&skipped.file),
                 csv_field(&format!("error: line {}: {}", skipped.line, skipped.reason))
             )?;

@@ -9,7 +9,9 @@ use clap::Args;
 use sitecast_output::OutputSet;
 use sitecast_plot::{scatter, Series, SeriesStyle, Size};
 use sitecast_report::{parse_estimates, Estimates};
-use sitecast_visibility::evaluation::{table1, table1_csv, table1_markdown, Scored};
+use sitecast_visibility::evaluation::{
+    table1_as, table1_csv, table1_markdown, table1_ways_csv, Scored, Table1Way,
+};
 use sitecast_visibility::model::Flag;
 use sitecast_visibility::model_file::ModelFile;
 
@@ -18,7 +20,9 @@ use crate::failure::Failure;
 
 /// Evaluate estimates against the index's ground truth: the paper's Table 1.
 ///
-/// Writes table1.csv, table1.md, estimate_vs_truth.png and, with --model, contrast_vs_visibility.png.
+/// Writes table1.csv (every image at its point estimate, the paper's way), table1_ways.csv and
+/// table1.md (also with flagged images at their bound, and left out, each with its counts),
+/// estimate_vs_truth.png and, with --model, contrast_vs_visibility.png.
 #[derive(Args)]
 pub struct EvaluateArgs {
     /// estimates.csv from `sitecast visibility estimate`.
@@ -78,13 +82,19 @@ pub fn run(args: EvaluateArgs) -> Result<(), Failure> {
                         truth_m: t,
                         estimate_m: r.visibility_m,
                         flag: r.flag,
+                        bound_m: r.bound_m,
                     },
                     r.m_scene,
                 )
             })
         })
         .collect();
-    let rows = table1(&scored.iter().map(|(s, _)| *s).collect::<Vec<_>>());
+    let plain: Vec<Scored> = scored.iter().map(|(s, _)| *s).collect();
+    let tables: Vec<(Table1Way, _)> = Table1Way::ALL
+        .iter()
+        .map(|&way| (way, table1_as(&plain, way)))
+        .collect();
+    let rows = tables[0].1.clone();
     let model = args
         .model
         .as_ref()
@@ -99,7 +109,18 @@ pub fn run(args: EvaluateArgs) -> Result<(), Failure> {
         set.path("table1.csv").map_err(Failure::failed)?,
         &table1_csv(&rows),
     )?;
-    let markdown = table1_markdown(&rows, &args.label);
+    write(
+        set.path("table1_ways.csv").map_err(Failure::failed)?,
+        &table1_ways_csv(&tables),
+    )?;
+    let labelled: Vec<(String, _)> = tables
+        .iter()
+        .map(|(way, rows)| match way {
+            Table1Way::PointEstimates => (args.label.clone(), rows.clone()),
+            _ => (format!("{} ({})", args.label, way.describe()), rows.clone()),
+        })
+        .collect();
+    let markdown = table1_markdown(&labelled);
     write(set.path("table1.md").map_err(Failure::failed)?, &markdown)?;
     let points = |flag: Flag| -> Vec<(f64, f64)> {
         scored
@@ -119,12 +140,12 @@ pub fn run(args: EvaluateArgs) -> Result<(), Failure> {
             style: SeriesStyle::Points,
         },
         Series {
-            label: "bound (above range)".into(),
+            label: "above range".into(),
             points: points(Flag::AboveRange),
             style: SeriesStyle::Points,
         },
         Series {
-            label: "bound (below range)".into(),
+            label: "below range".into(),
             points: points(Flag::BelowRange),
             style: SeriesStyle::Points,
         },

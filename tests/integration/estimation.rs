@@ -90,6 +90,38 @@ fn series(dir: &Path, count: usize) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
     (images, index_path, depth, lambertian)
 }
 
+/// `sitecast visibility estimate` of a series with a model, quietly.
+fn estimate(model: &Path, images: &Path, index: &Path, out: &Path) -> std::process::Output {
+    sitecast!(
+        "visibility",
+        "estimate",
+        "--model",
+        model,
+        "--images",
+        images,
+        "--index",
+        index,
+        "--out",
+        out,
+        "-q"
+    )
+}
+
+/// `sitecast visibility evaluate` of estimates against the index's truth.
+fn evaluate(estimates: &Path, index: &Path, images: &Path, out: &Path) -> std::process::Output {
+    sitecast!(
+        "visibility",
+        "evaluate",
+        estimates,
+        "--index",
+        index,
+        "--images",
+        images,
+        "--out",
+        out
+    )
+}
+
 fn table(out: &Path) -> Vec<(usize, f64)> {
     std::fs::read_to_string(out.join("table1.csv"))
         .unwrap()
@@ -145,19 +177,7 @@ fn issue7_calibrate_estimate_evaluate_on_a_koschmieder_series() {
         let out = calibrate_with(&args, &model_path);
         assert_success(&out);
         let estimates = dir.path().join(format!("{mode}-{model}.csv"));
-        let out = sitecast!(
-            "visibility",
-            "estimate",
-            "--model",
-            &model_path,
-            "--images",
-            &images,
-            "--index",
-            &index,
-            "--out",
-            &estimates,
-            "-q"
-        );
+        let out = estimate(&model_path, &images, &index, &estimates);
         assert_success(&out);
         let csv = std::fs::read_to_string(&estimates).unwrap();
         assert_eq!(
@@ -191,7 +211,8 @@ fn issue7_calibrate_estimate_evaluate_on_a_koschmieder_series() {
                 "contrast_vs_visibility.png",
                 "estimate_vs_truth.png",
                 "table1.csv",
-                "table1.md"
+                "table1.md",
+                "table1_ways.csv"
             ]
         );
         tables.push((mode, model, table(&eval)));
@@ -224,10 +245,12 @@ fn issue7_calibrate_estimate_evaluate_on_a_koschmieder_series() {
     ));
     // With the exact physics of eq. 4 and a camera noise floor taken out, the models that
     // know each pixel's depth invert V to a few per cent below 1 km; the exponential law
-    // (a fit of ψ) is looser. Cells: 0–400, 0–1000 m.
+    // (a fit of ψ) is looser, the more so as the gradient energy weighs pixels by their
+    // squared contrast, which one exponential of depth describes less well (docs/
+    // contrast-descriptor.md). Cells: 0–400, 0–1000 m.
     let cell = |i: usize, k: usize| tables[i].2[k].1;
     assert!(
-        cell(0, 1) < 0.25,
+        cell(0, 1) < 0.3,
         "labelled exponential 0–1000 m: {}",
         cell(0, 1)
     );
@@ -345,39 +368,107 @@ fn issue6_lambertian_map_of_a_simulated_series_separates_specular_surfaces() {
         "-q"
     ));
     let estimates = d.join("estimates.csv");
-    assert_success(&sitecast!(
-        "visibility",
-        "estimate",
-        "--model",
-        &model,
-        "--images",
-        &images,
-        "--index",
-        &index,
-        "--out",
-        &estimates,
-        "-q"
-    ));
+    assert_success(&estimate(&model, &images, &index, &estimates));
     let eval = d.join("eval");
-    let out = sitecast!(
-        "visibility",
-        "evaluate",
-        &estimates,
-        "--index",
-        &index,
-        "--images",
-        &images,
-        "--out",
-        &eval
-    );
-    assert_success(&out);
+    assert_success(&evaluate(&estimates, &index, &images, &eval));
     let rows: Vec<f64> = std::fs::read_to_string(eval.join("table1.csv"))
         .unwrap()
         .lines()
         .skip(1)
         .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
         .collect();
-    // `make table1` (640×360) gives 8.3 % and 8.4 % below 400 and 1000 m; at 320×180 the
-    // scene has a quarter of the pixels, so the bound is looser.
-    assert!(rows[0] < 0.2 && rows[1] < 0.2, "Table 1: {rows:?}");
+    // Below 400 m the fog's own light lights the scene and the labelled fit holds (8.7 % at
+    // 320×180). Above ~500 m the simulator's fog layer lets the sun through, which no fit on
+    // V ≤ 1 km can see: the contrast rises faster than attenuation alone explains, and the
+    // pixel-wise model, no longer inflating the pixels it cannot see (issue 14), estimates
+    // 0–1000 m to ~24 %.
+    assert!(rows[0] < 0.15 && rows[1] < 0.3, "Table 1: {rows:?}");
+}
+
+/// Issue 14: `visibility_m` is always the point estimate and a flagged row names its bound,
+/// never reporting a value the flag excludes; evaluate prints Table 1 three ways; a series
+/// that clips below full scale (a video-range camera's 235) has its saturation found and kept
+/// in model.json; a saturation level out of range is bad input.
+#[test]
+fn issue_14_flagged_estimates_name_their_bound_and_table1_is_made_three_ways() {
+    let dir = tempfile::tempdir().unwrap();
+    let (images, index, depth, lambertian) = series(dir.path(), 40);
+    // Brighter, and clipped at 235 as a video-range camera does: the sky of most images.
+    for entry in std::fs::read_dir(&images).unwrap() {
+        let path = entry.unwrap().path();
+        let mut grey = image::open(&path).unwrap().to_luma8();
+        grey.pixels_mut()
+            .for_each(|p| p.0[0] = (f32::from(p.0[0]) * 1.4).min(235.0) as u8);
+        grey.save(&path).unwrap();
+    }
+    let model = dir.path().join("model.json");
+    let calibrate = |extra: &[&str]| {
+        let mut args: Vec<std::ffi::OsString> = vec![
+            "visibility".into(),
+            "calibrate".into(),
+            "--images".into(),
+            images.clone().into(),
+            "--index".into(),
+            index.clone().into(),
+            "--camera".into(),
+            site("camera.json").into(),
+            "--depth".into(),
+            depth.clone().into(),
+            "--lambertian".into(),
+            lambertian.clone().into(),
+            "--fit-max-visibility".into(),
+            "1000".into(),
+            "--out".into(),
+            model.clone().into(),
+        ];
+        args.extend(extra.iter().map(Into::into));
+        run(&args.iter().map(|a| a.as_os_str()).collect::<Vec<_>>())
+    };
+    assert_bad_input(&calibrate(&["--saturation", "300"]));
+    let out = calibrate(&[]);
+    assert_success(&out);
+    assert!(
+        stdout(&out).contains("clip at grey level 235"),
+        "{}",
+        stdout(&out)
+    );
+    let saturation = json(&model)["inputs"]["saturation"].as_f64().unwrap();
+    assert!((saturation * 255.0 - 235.0).abs() < 0.01, "{saturation}");
+    let estimates = dir.path().join("estimates.csv");
+    assert_success(&estimate(&model, &images, &index, &estimates));
+    let text = std::fs::read_to_string(&estimates).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    let (v, flag, bound) = (col("visibility_m"), col("flag"), col("bound_m"));
+    let mut flagged = 0;
+    for line in text.lines().skip(1).filter(|l| !l.contains("error: ")) {
+        let f: Vec<&str> = line.split(',').collect();
+        let value: f64 = f[v].parse().unwrap();
+        match f[flag] {
+            "ok" => assert_eq!(f[bound], "", "{line}"),
+            "above_range" => {
+                flagged += 1;
+                assert!(value >= f[bound].parse::<f64>().unwrap(), "{line}");
+            }
+            "below_range" => {
+                flagged += 1;
+                assert!(value <= f[bound].parse::<f64>().unwrap(), "{line}");
+            }
+            other => panic!("flag {other}"),
+        }
+    }
+    assert!(
+        flagged > 0,
+        "the clear-sky images are beyond the measurable range"
+    );
+    let eval = dir.path().join("eval");
+    assert_success(&evaluate(&estimates, &index, &images, &eval));
+    let markdown = std::fs::read_to_string(eval.join("table1.md")).unwrap();
+    assert!(
+        markdown.contains("(flagged images at their bound)")
+            && markdown.contains("(flagged images left out)"),
+        "{markdown}"
+    );
+    let ways = std::fs::read_to_string(eval.join("table1_ways.csv")).unwrap();
+    assert_eq!(ways.lines().count(), 1 + 3 * 5);
 }
