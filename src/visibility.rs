@@ -3,9 +3,10 @@
 //!
 //! `sun` prints CSV on stdout. `lambertian` reads the series index, the camera (its size, and
 //! its pose for the site's latitude and longitude and the sky pixels' viewing directions),
-//! the depth step's sky mask and normals when given, streams the images once (twice when
-//! clear-sky images are chosen by contrast), and writes the map, its preview and its JSON
-//! summary as one [`OutputSet`]: all of them or none.
+//! the depth step's sky mask and normals when given, streams the images once (once more when
+//! clear-sky images are chosen by contrast, and when the normalisation chosen from the data
+//! is not the first pass's), and writes the map, its preview and its JSON summary as one
+//! [`OutputSet`]: all of them or none.
 
 mod calibrate;
 mod estimate;
@@ -23,7 +24,9 @@ use sitecast_depth::raster::{read_mask, write_f32_tiff};
 use sitecast_geo::{Crs, Transformer};
 use sitecast_output::OutputSet;
 use sitecast_visibility::evaluation::classification_scores;
-use sitecast_visibility::lambertian::{sample_pixels, LambertianResult, Pass, UsedImage};
+use sitecast_visibility::lambertian::{
+    sample_pixels, LambertianResult, Pass, UsedImage, MIN_FRACTION_ABOVE_THRESHOLD,
+};
 use sitecast_visibility::raster::{grid_to_true_north, preview_png, read_normals};
 use sitecast_visibility::{
     format_sun_csv_row, format_time, lambertian_map, parse_time, parse_times_list,
@@ -290,6 +293,9 @@ enum ProfileName {
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum NormaliseName {
+    /// Choose from the data: of none, median and (with --sky-mask) sky, the one under which
+    /// most surface pixels reach --threshold on every few image rows.
+    Auto,
     /// Divide by the gain measured on the sky pixels of --sky-mask.
     Sky,
     /// Divide by the image's median grey level.
@@ -346,11 +352,18 @@ pub struct LambertianArgs {
     /// World normals of the depth step (normals.tif), for --profile normals.
     #[arg(long, value_name = "TIF")]
     normals: Option<PathBuf>,
-    /// Per-image normalisation (default: sky with --sky-mask, else median).
-    #[arg(long, value_enum)]
-    normalise: Option<NormaliseName>,
-    /// Luminance of the sky pixels for --normalise sky (default: model with a posed camera,
-    /// else luminance when the index has the column, else uniform).
+    /// Per-image normalisation. auto: none, median and, with --sky-mask, sky are computed on
+    /// every few image rows in the same pass, and the map takes the one under which most
+    /// surface (non-sky) pixels there reach --threshold (ties: the highest mean r;
+    /// any-orientation is scored with the sinusoid); the whole map is computed first with sky
+    /// (with --sky-mask; else median for normals, none for the others) and again if another
+    /// one wins. A method given is used as it is, the others still compared. The summary
+    /// reports the comparison; a map with fewer than 3 % of its surface pixels at
+    /// --threshold warns.
+    #[arg(long, value_enum, default_value_t = NormaliseName::Auto)]
+    normalise: NormaliseName,
+    /// Luminance of the sky pixels for the sky normalisation (default: model with a posed
+    /// camera, else luminance when the index has the column, else uniform).
     #[arg(long, value_enum)]
     sky_reference: Option<SkyReferenceName>,
     /// Confidence threshold counted in the summary and highlighted in the preview.
@@ -455,79 +468,50 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
         tracing::warn!("--normals is only used by --profile normals; ignored");
     }
 
-    let normalise = args.normalise.unwrap_or(if sky_mask.is_some() {
-        NormaliseName::Sky
-    } else {
-        NormaliseName::Median
-    });
-    let normalisation = match normalise {
-        NormaliseName::None => Normalisation::None,
-        NormaliseName::Median => Normalisation::Median,
-        NormaliseName::Sky => {
-            let Some(mask) = &sky_mask else {
-                return Err(Failure::usage(
-                    "--normalise sky needs --sky-mask (sky.png from `sitecast depth`)",
-                ));
-            };
-            let reference =
-                args.sky_reference
-                    .unwrap_or(if camera.pose.is_some() && site.is_some() {
-                        SkyReferenceName::Model
-                    } else if index.columns.luminance_cd_m2 {
-                        SkyReferenceName::Luminance
-                    } else {
-                        SkyReferenceName::Uniform
-                    });
-            let mut sample = sample_pixels(mask, 4096);
-            if sample.is_empty() {
-                return Err(Failure::usage(format!(
-                    "--normalise sky: sky mask '{}' has no sky pixel",
-                    args.sky_mask.as_ref().expect("given").display()
-                )));
-            }
-            let luminance = match reference {
-                SkyReferenceName::Model => {
-                    let (Some(pose), Some(site)) = (&camera.pose, &site) else {
-                        return Err(Failure::usage(format!(
-                            "--sky-reference model needs the sky pixels' viewing directions: \
-                             camera '{}' has no pose",
-                            args.camera.display()
-                        )));
-                    };
-                    let (kept, directions) =
-                        sky_directions(&camera, &pose.pose, &sample, site.convergence_rad);
-                    sample = kept;
-                    SkyLuminance::Model { directions, perez }
-                }
-                SkyReferenceName::Luminance => SkyLuminance::IndexColumn,
-                SkyReferenceName::Uniform => SkyLuminance::Uniform,
-            };
-            Normalisation::Sky(SkyReference {
-                pixels: sample,
-                luminance,
-            })
-        }
+    // The sky normalisation, when there is a sky mask to estimate the gain on.
+    let sky = match &sky_mask {
+        Some(mask) => sky_normalisation(&args, &camera, site.as_ref(), &index, mask, perez)?,
+        None => None,
     };
-    if args.sky_reference.is_some() && normalise != NormaliseName::Sky {
-        tracing::warn!("--sky-reference is only used by --normalise sky; ignored");
+    if args.normalise == NormaliseName::Sky && sky.is_none() {
+        return Err(Failure::usage(match &args.sky_mask {
+            None => "--normalise sky needs --sky-mask (sky.png from `sitecast depth`)".into(),
+            Some(path) => format!(
+                "--normalise sky: sky mask '{}' has no sky pixel",
+                path.display()
+            ),
+        }));
     }
-    if matches!(args.profile, ProfileName::Luminance | ProfileName::SkyModel)
-        && normalise == NormaliseName::Median
-    {
+    if sky_mask.is_some() && sky.is_none() {
+        tracing::warn!("the sky mask has no sky pixel: the sky normalisation is not compared");
+    }
+    if args.sky_reference.is_some() && sky.is_none() {
         tracing::warn!(
-            "--normalise median divides out the daily change of the scene's light, which the {} \
-             profile follows: pixels keep only their change relative to the whole scene \
-             (give --sky-mask to normalise by the sky instead)",
-            if args.profile == ProfileName::Luminance {
-                "luminance"
-            } else {
-                "sky-model"
-            }
+            "--sky-reference is only used by the sky normalisation, which needs --sky-mask \
+             with sky pixels; ignored"
         );
     }
+    // The candidates. The whole map is computed first with the one given or, for auto, the
+    // likeliest winner, so that a second pass is the exception: sky where there is a sky
+    // mask; else the median for normals (eqs. 19–20 describe a camera adapted to the scene's
+    // light), none for the other profiles, which follow the daily change of light the
+    // median divides out.
+    let mut candidates = vec![Normalisation::None, Normalisation::Median];
+    candidates.extend(sky);
+    let first = match args.normalise {
+        NormaliseName::None => 0,
+        NormaliseName::Median => 1,
+        NormaliseName::Sky => 2,
+        NormaliseName::Auto if candidates.len() > 2 => 2,
+        NormaliseName::Auto if args.profile == ProfileName::Normals => 1,
+        NormaliseName::Auto => 0,
+    };
+    let normalisation = candidates.remove(first);
 
     let mut options = LambertianOptions::new(profile);
     options.normalisation = normalisation;
+    options.compare_normalisations = candidates;
+    options.choose_normalisation = args.normalise == NormaliseName::Auto;
     options.site = site.as_ref().map(|s| s.site);
     options.sun_options = sun_options;
     options.min_sun_elevation_deg = args.min_sun_elevation;
@@ -555,6 +539,7 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
             let message = match pass {
                 Pass::Contrast => "measuring contrast to choose clear-sky images",
                 Pass::Correlation => "correlating clear-sky images",
+                Pass::Renormalised => "correlating again with the normalisation chosen",
             };
             bar = Some((pass, ui.bar(total as u64, message)));
         }
@@ -573,6 +558,27 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
     }
     for w in &report.warnings {
         tracing::warn!("{w}");
+    }
+    if report.nearly_empty && options.sky_mask.is_none() {
+        tracing::warn!(
+            "without --sky-mask the sky normalisation, which turns grey levels into luminance \
+             (what the luminance and sky-model profiles follow), was not compared: give the \
+             depth step's sky.png"
+        );
+    }
+    if matches!(args.profile, ProfileName::Luminance | ProfileName::SkyModel)
+        && report.normalisation == "median"
+    {
+        tracing::warn!(
+            "median normalisation divides out the daily change of the scene's light, which the \
+             {} profile follows: pixels keep only their change relative to the whole scene \
+             (give --sky-mask to normalise by the sky instead)",
+            if args.profile == ProfileName::Luminance {
+                "luminance"
+            } else {
+                "sky-model"
+            }
+        );
     }
 
     let scores = match &args.truth {
@@ -672,6 +678,56 @@ fn output_names(out: &Path) -> Result<OutputNames, Failure> {
         summary: format!("{stem}.json"),
         azimuth: format!("{stem}_azimuth.tif"),
     })
+}
+
+/// The sky normalisation on ≤ 4096 pixels of the sky mask, with the --sky-reference
+/// luminance (default: the model with a posed camera, else the index's luminance_cd_m2 when
+/// it has the column, else uniform); `None` when the mask has no sky pixel.
+fn sky_normalisation(
+    args: &LambertianArgs,
+    camera: &CameraFile,
+    site: Option<&SiteInfo>,
+    index: &SeriesIndex,
+    mask: &[bool],
+    perez: PerezParameters,
+) -> Result<Option<Normalisation>, Failure> {
+    let reference = args
+        .sky_reference
+        .unwrap_or(if camera.pose.is_some() && site.is_some() {
+            SkyReferenceName::Model
+        } else if index.columns.luminance_cd_m2 {
+            SkyReferenceName::Luminance
+        } else {
+            SkyReferenceName::Uniform
+        });
+    let mut sample = sample_pixels(mask, 4096);
+    if sample.is_empty() {
+        return Ok(None);
+    }
+    let luminance = match reference {
+        SkyReferenceName::Model => {
+            let (Some(pose), Some(site)) = (&camera.pose, site) else {
+                return Err(Failure::usage(format!(
+                    "--sky-reference model needs the sky pixels' viewing directions: camera \
+                     '{}' has no pose",
+                    args.camera.display()
+                )));
+            };
+            let (kept, directions) =
+                sky_directions(camera, &pose.pose, &sample, site.convergence_rad);
+            if kept.is_empty() {
+                return Ok(None);
+            }
+            sample = kept;
+            SkyLuminance::Model { directions, perez }
+        }
+        SkyReferenceName::Luminance => SkyLuminance::IndexColumn,
+        SkyReferenceName::Uniform => SkyLuminance::Uniform,
+    };
+    Ok(Some(Normalisation::Sky(SkyReference {
+        pixels: sample,
+        luminance,
+    })))
 }
 
 /// The site: --lat/--lon when given, else the camera pose's centre transformed to WGS 84.
@@ -838,6 +894,28 @@ fn summary_json(
                 - e.above_threshold_unnormalised as i64,
         })
     });
+    let comparison = r.normalisation_comparison.as_ref().map(|c| {
+        json!({
+            "row_step": c.row_step,
+            "criterion_profile": c.criterion_profile,
+            "surface_pixels": c.surface_pixels,
+            "candidates": c.candidates.iter().enumerate().map(|(k, s)| json!({
+                "method": s.normalisation,
+                "reference": s.reference,
+                "images": s.images,
+                "valid": s.valid,
+                "above_threshold": s.above_threshold,
+                "fraction_above_threshold": s.fraction_above_threshold(c.surface_pixels),
+                "mean_r": finite(s.mean_r),
+                "best": c.best == Some(k),
+                "chosen": c.chosen == k,
+            })).collect::<Vec<_>>(),
+        })
+    });
+    let chosen_by = match &r.normalisation_comparison {
+        Some(c) if c.chosen_from_data => "data",
+        _ => "option",
+    };
     json!({
         "sitecast_version": env!("CARGO_PKG_VERSION"),
         "command": crate::invocation(),
@@ -865,6 +943,10 @@ fn summary_json(
         "normalisation": {
             "method": r.normalisation,
             "reference": r.normalisation_reference,
+            "chosen_by": chosen_by,
+            "criterion": NORMALISATION_CRITERION,
+            "comparison": comparison,
+            "passes": r.timing.correlation_passes,
             "effect": effect,
         },
         "clear_sky": clear,
@@ -891,11 +973,16 @@ fn summary_json(
             "valid": r.valid,
             "above_threshold": r.above_threshold,
             "fraction_above_threshold_of_valid": if r.valid > 0 { r.above_threshold as f64 / r.valid as f64 } else { 0.0 },
+            "surface": r.surface_pixels,
+            "fraction_above_threshold_of_surface": r.fraction_above_threshold(),
+            "min_fraction_above_threshold": MIN_FRACTION_ABOVE_THRESHOLD,
+            "nearly_empty": r.nearly_empty,
         },
         "images": r.images.iter().map(image_json).collect::<Vec<_>>(),
         "warnings": r.warnings,
         "timing": {
             "images_decoded": r.timing.images_decoded,
+            "correlation_passes": r.timing.correlation_passes,
             "decode_thread_s": r.timing.decode_thread_s,
             "accumulate_s": r.timing.accumulate_s,
             "wall_s": r.timing.wall_s,
@@ -903,6 +990,20 @@ fn summary_json(
         },
         "files": files,
     })
+}
+
+/// How `auto` chooses the normalisation, in the summary.
+const NORMALISATION_CRITERION: &str = "of the candidates computed on the compared rows, the \
+    one with the most surface (non-sky) pixels at r ≥ threshold, then the highest mean r; the \
+    first listed (the first pass's) on a tie";
+
+/// A JSON number, or null when not finite.
+fn finite(v: f64) -> Value {
+    if v.is_finite() {
+        json!(v)
+    } else {
+        Value::Null
+    }
 }
 
 fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &OutputNames) {
@@ -954,6 +1055,60 @@ fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &Out
             0.0
         }
     );
+    if let Some(c) = &r.normalisation_comparison {
+        let figures: Vec<String> = c
+            .candidates
+            .iter()
+            .map(|s| {
+                format!(
+                    "{} {} ({:.1} %, mean r {:.3}{})",
+                    s.normalisation,
+                    s.above_threshold,
+                    100.0 * s.fraction_above_threshold(c.surface_pixels),
+                    s.mean_r,
+                    if s.images == r.images.len() {
+                        String::new()
+                    } else {
+                        format!(", {} images", s.images)
+                    }
+                )
+            })
+            .collect();
+        let best = c.best.map(|b| c.candidates[b].normalisation);
+        println!(
+            "normalisation {} {}: surface pixels ≥ {}{} on {}, {} of them: {}{}{}",
+            r.normalisation,
+            if c.chosen_from_data {
+                "chosen from the data"
+            } else {
+                "as given"
+            },
+            r.threshold,
+            if c.criterion_profile == r.profile {
+                String::new()
+            } else {
+                format!(" with the {} profile", c.criterion_profile)
+            },
+            if c.row_step > 1 {
+                format!("1 row in {}", c.row_step)
+            } else {
+                "every row".into()
+            },
+            c.surface_pixels,
+            figures.join(", "),
+            match best {
+                Some(b) if !c.chosen_from_data && b != r.normalisation => {
+                    format!(" (auto would choose {b})")
+                }
+                _ => String::new(),
+            },
+            if r.timing.correlation_passes > 1 {
+                format!("; the map computed again with {}", r.normalisation)
+            } else {
+                String::new()
+            }
+        );
+    }
     if let Some(e) = r.normalisation_effect {
         println!(
             "without normalisation{}: {} pixels ≥ {} against {} with it (mean |Δr| {:.4}, max {:.4})",

@@ -132,7 +132,17 @@ const CAMERA_JSON: &str = r#"{
 }
 "#;
 
-fn simulate(root: &Path) -> Series {
+/// How the simulated camera sets its gain.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Exposure {
+    /// On the ground's highlights, with an error (issue 6; module documentation).
+    Ground,
+    /// On the sky: its 99.5th percentile at 0.92 of full scale, without error (issue 14:
+    /// the validation series of site B is exposed on the frame's 99.5th percentile, its sky).
+    Sky,
+}
+
+fn simulate(root: &Path, exposure: Exposure) -> Series {
     let dir = root.join("series");
     std::fs::create_dir_all(&dir).unwrap();
     let camera = root.join("camera.json");
@@ -256,7 +266,17 @@ fn simulate(root: &Path) -> Series {
         // Highlight-weighted metering: the 95th percentile of the ground at 0.7 of full
         // scale, with a ±25 % error.
         let p95 = ground[ground.len() * 95 / 100];
-        let gain = 0.7 / p95 * rng.uniform(0.75, 1.25);
+        let gain = match exposure {
+            Exposure::Ground => 0.7 / p95 * rng.uniform(0.75, 1.25),
+            Exposure::Sky => {
+                let mut sky: Vec<f64> = (0..pixels)
+                    .filter(|&p| classes[p].is_none())
+                    .map(|p| lum[p])
+                    .collect();
+                sky.sort_by(f64::total_cmp);
+                0.92 / sky[sky.len() * 995 / 1000]
+            }
+        };
         let grey: Vec<f64> = lum
             .iter()
             .map(|&x| (gain * x + rng.normal() * 0.6 / 255.0).clamp(0.0, 1.0))
@@ -464,7 +484,7 @@ fn per_class(r: &[f32], classes: &[Option<Class>], threshold: f32) -> String {
 #[test]
 fn issue6_lambertian_maps_of_a_simulated_series_separate_lambertian_surfaces() {
     let dir = tempfile::tempdir().unwrap();
-    let s = simulate(dir.path());
+    let s = simulate(dir.path(), Exposure::Ground);
     let maps = dir.path().join("maps");
     let threshold = 0.9f32;
     let noon = |c: Class| matches!(c, Class::North | Class::South | Class::Roof);
@@ -515,9 +535,12 @@ fn issue6_lambertian_maps_of_a_simulated_series_separate_lambertian_surfaces() {
                 "unnormalised {raw_above} < {detected} pixels ≥ threshold, mean |Δr| {delta:.3} > 0.05"
             ),
         ));
-        // The summary says what was done.
+        // The summary says what was done: the sky normalisation, chosen from the data
+        // (issue 14) among none, median and sky.
         assert_eq!(summary["profile"]["name"], profile);
         assert_eq!(summary["normalisation"]["method"], "sky");
+        assert_eq!(summary["normalisation"]["chosen_by"], "data");
+        assert_eq!(summary["normalisation"]["passes"], 1);
         let reference = summary["normalisation"]["reference"].as_str().unwrap();
         assert!(reference.contains("Perez"), "{reference}");
         assert_eq!(summary["clear_sky"]["method"], "visibility");
@@ -624,12 +647,183 @@ fn issue6_lambertian_maps_of_a_simulated_series_separate_lambertian_surfaces() {
     );
 }
 
+/// Runs `visibility lambertian` on the series, with its sky mask or not: the output and
+/// the summary.
+fn lambertian_cli(
+    s: &Series,
+    out: &Path,
+    profile: &str,
+    sky_mask: bool,
+    extra: &[&str],
+) -> (std::process::Output, serde_json::Value) {
+    let mut args: Vec<std::ffi::OsString> = vec![
+        "visibility".into(),
+        "lambertian".into(),
+        "--images".into(),
+        s.dir.clone().into(),
+        "--index".into(),
+        s.index.clone().into(),
+        "--camera".into(),
+        s.camera.clone().into(),
+        "--profile".into(),
+        profile.into(),
+        "--out".into(),
+        out.into(),
+    ];
+    if sky_mask {
+        args.extend(["--sky-mask".into(), s.sky.clone().into()]);
+    }
+    args.extend(extra.iter().map(Into::into));
+    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let output = run(&refs);
+    assert_success(&output);
+    let summary = json(&out.with_extension("json"));
+    (output, summary)
+}
+
+/// Issue 14: a camera exposed on the sky keeps in its grey levels the day's change of light
+/// on the ground, which the median normalisation (the default without a sky mask before)
+/// divides out, leaving the map empty without a word. By default the normalisation is now
+/// chosen from the data — none, median and, with the mask, sky compared on every few rows —
+/// and the map finds the surfaces; the median given still gives the median map, with the
+/// comparison and a warning that the map is nearly empty.
+///
+/// Measured (precision, recall over the noon classes; any-orientation over all five):
+/// without the mask, none is chosen, 1.000 / 0.552 — the north walls, lit by the north sky
+/// the camera exposes on, keep a constant grey level and are lost without a luminance
+/// reference; with it, sky, 1.000 / 1.000; the median, 0 pixels ≥ 0.9. any-orientation with
+/// the mask, scored by the sinusoid: sky, 1.000 / 0.85 (east walls 0.80, west 0.45 found);
+/// scored by its own R, none would have won (46 % of the rows' pixels against 43 %) with
+/// precision 0.79: R fits the gain the camera leaves in the pixels of constant luminance.
+#[test]
+fn issue14_the_default_normalisation_is_chosen_from_the_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = simulate(dir.path(), Exposure::Sky);
+    let maps = dir.path().join("maps");
+    let threshold = 0.9f32;
+    let noon = |c: Class| matches!(c, Class::North | Class::South | Class::Roof);
+    let all = |c: Class| c.lambertian();
+    let mut table = String::new();
+    let mut map = |profile: &str,
+                   mask: bool,
+                   extra: &[&str],
+                   applicable: &dyn Fn(Class) -> bool| {
+        let out = maps.join(format!("{profile}-{mask}-{}.tif", extra.join("")));
+        let (output, summary) = lambertian_cli(&s, &out, profile, mask, extra);
+        let r = read_f32_tiff(&out);
+        let (precision, recall, _) = precision_recall(&r, &s.classes, threshold, applicable);
+        table.push_str(&format!(
+            "{profile} mask {mask} {extra:?}: {} ({}), precision {precision:.3} recall {recall:.3}, candidates {}\n  {}\n",
+            summary["normalisation"]["method"],
+            summary["normalisation"]["chosen_by"],
+            summary["normalisation"]["comparison"]["candidates"],
+            per_class(&r, &s.classes, threshold),
+        ));
+        (output, summary, precision, recall)
+    };
+    let fraction = |summary: &serde_json::Value, method: &str| {
+        summary["normalisation"]["comparison"]["candidates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["method"] == method)
+            .unwrap()["fraction_above_threshold"]
+            .as_f64()
+            .unwrap()
+    };
+
+    // No sky mask: none and median compared, none chosen (and computed first: one pass).
+    let (output, auto, precision, recall) = map("sinusoid", false, &[], &noon);
+    let n = &auto["normalisation"];
+    assert_eq!(n["method"], "none", "{n}");
+    assert_eq!(n["chosen_by"], "data");
+    assert_eq!(n["passes"], 1);
+    assert_eq!(n["comparison"]["criterion_profile"], "sinusoid");
+    assert_eq!(n["comparison"]["candidates"].as_array().unwrap().len(), 2);
+    assert!(
+        fraction(&auto, "median") < 0.01 && fraction(&auto, "none") > 0.1,
+        "{n}"
+    );
+    assert!(n["criterion"].as_str().unwrap().contains("most surface"));
+    assert_eq!(auto["pixels"]["nearly_empty"], false);
+    assert!(
+        stdout(&output).contains("normalisation none chosen from the data"),
+        "{}",
+        stdout(&output)
+    );
+    let (p0, r0) = (precision, recall);
+
+    // The median given: kept, compared, and the nearly empty map warns.
+    let (output, median, precision, recall) =
+        map("sinusoid", false, &["--normalise", "median"], &noon);
+    let n = &median["normalisation"];
+    assert_eq!(
+        (&n["method"], &n["chosen_by"]),
+        (&"median".into(), &"option".into())
+    );
+    let best: Vec<&serde_json::Value> = n["comparison"]["candidates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["best"] == true)
+        .collect();
+    assert_eq!(best.len(), 1);
+    assert_eq!(best[0]["method"], "none");
+    assert_eq!(median["pixels"]["nearly_empty"], true);
+    let warnings = median["warnings"].to_string();
+    assert!(warnings.contains("fewer than 3 %"), "{warnings}");
+    assert!(
+        stderr(&output).contains("fewer than 3 %"),
+        "{}",
+        stderr(&output)
+    );
+    assert!(
+        stdout(&output).contains("(auto would choose none)"),
+        "{}",
+        stdout(&output)
+    );
+    assert!(
+        recall < 0.05,
+        "median: precision {precision:.3}, recall {recall:.3}"
+    );
+
+    // With the mask: the sky, computed first.
+    let (_, masked, p1, r1) = map("sinusoid", true, &[], &noon);
+    assert_eq!(masked["normalisation"]["method"], "sky");
+    assert_eq!(masked["normalisation"]["passes"], 1);
+    assert_eq!(
+        masked["normalisation"]["comparison"]["candidates"]
+            .as_array()
+            .unwrap()
+            .len(),
+        3
+    );
+    // any-orientation, scored by the sinusoid.
+    let (_, any, p2, r2) = map("any-orientation", true, &[], &all);
+    assert_eq!(any["normalisation"]["method"], "sky");
+    assert_eq!(
+        any["normalisation"]["comparison"]["criterion_profile"],
+        "sinusoid"
+    );
+    eprintln!("{table}");
+    for (what, precision, recall, min_recall) in [
+        ("sinusoid, no mask", p0, r0, 0.5),
+        ("sinusoid, mask", p1, r1, 0.95),
+        ("any-orientation, mask", p2, r2, 0.8),
+    ] {
+        assert!(
+            precision >= 0.95 && recall >= min_recall,
+            "{what}: precision {precision:.3}, recall {recall:.3} < {min_recall}\n{table}"
+        );
+    }
+}
+
 /// Without clear_sky or visibility_m columns, clear-sky images are chosen by the contrast
 /// between sky and ground: the foggy images are left out.
 #[test]
 fn issue6_clear_sky_images_by_contrast_leave_the_fog_out() {
     let dir = tempfile::tempdir().unwrap();
-    let s = simulate(dir.path());
+    let s = simulate(dir.path(), Exposure::Ground);
     let full = std::fs::read_to_string(&s.index).unwrap();
     let mut fog = Vec::new();
     let mut csv = String::from("file,time,luminance_cd_m2\n");
@@ -689,7 +883,7 @@ fn issue6_clear_sky_images_by_contrast_leave_the_fog_out() {
 #[test]
 fn issue6_bad_lambertian_input_exits_2_and_says_why() {
     let dir = tempfile::tempdir().unwrap();
-    let s = simulate(dir.path());
+    let s = simulate(dir.path(), Exposure::Ground);
     let out = dir.path().join("bad").join("lambertian.tif");
     let lambertian = |index: &Path, extra: &[&str]| {
         let mut args: Vec<std::ffi::OsString> = vec![

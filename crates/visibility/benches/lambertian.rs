@@ -14,8 +14,9 @@
 //! `$TMPDIR/sitecast_lambertian_bench_<N>/` and reused by later runs; every image is decoded
 //! once before anything is timed. Two profiles are timed: `sinusoid` (one value per image)
 //! and `any-orientation` (the largest per-pixel state), both with the sky normalisation
-//! (sky band as the mask, no luminance reference) and the unnormalised comparison, as the
-//! command runs by default with a sky mask (`SITECAST_LAMBERTIAN_BATCH` overrides the images
+//! (sky band as the mask, no luminance reference) and none and the median compared with it
+//! on every eighth row, as the command runs by default with a sky mask (the choice itself
+//! left out, so that one pass is timed; `SITECAST_LAMBERTIAN_BATCH` overrides the images
 //! folded in per pass over the sums, default ≈ 64 MB of images); the ground follows the
 //! light curve once the gain is divided out, so most of it should reach r ≥ 0.9. Before
 //! them, the folding alone (decoded images into the sums, no decoding) is timed, its CPU
@@ -265,6 +266,7 @@ fn options(profile: Profile) -> LambertianOptions {
         pixels: sample_pixels(&sky, 4096),
         luminance: SkyLuminance::Uniform,
     });
+    o.compare_normalisations = vec![Normalisation::None, Normalisation::Median];
     o.sky_mask = Some(sky);
     o.min_sun_elevation_deg = -90.0;
     o.batch_size = batch_override();

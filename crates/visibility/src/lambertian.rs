@@ -1,6 +1,7 @@
 //! The Lambertian confidence map (paper § 4.3, Fig. 3): per pixel, Pearson's r (eq. 27)
 //! between the pixel's grey levels over the clear-sky images of a series and an expected
-//! profile, computed in one streaming pass over the images.
+//! profile, computed in one streaming pass over the images (two when the normalisation
+//! chosen from the data is not the one the first pass used).
 //!
 //! # Streaming
 //! Images are decoded a batch at a time (in parallel with rayon, overlapping the folding of
@@ -57,11 +58,46 @@
 //!   ([`SkyLuminance::Uniform`]). With a luminance reference, x/k̂t is the pixel's luminance
 //!   up to one constant for the whole series — what the luminance profiles need.
 //!
-//! The map is computed for the chosen normalisation and, in the same pass, without it on
-//! every few image rows (an eighth of the pixels of an image 256 rows high or more, every
-//! row of a smaller one), and the report says how much the normalisation changed it there
-//! ([`NormalisationEffect`]). The comparison costs an eighth of the map instead of doubling
-//! it; `--normalise none` gives the whole map without normalisation.
+//! ## Choosing it from the data ([`NormalisationComparison`])
+//! Which gain estimate is right depends on the camera: one that exposes on the sky keeps most
+//! of the day's change of light on the ground in its grey levels (the sunlit ground changes
+//! more than the sky), and `median` divides that change out (on the validation series of site
+//! B, `sinusoid` with `median` leaves 4 pixels of 150 000 at r ≥ 0.9, none 70 000); one whose
+//! gain follows the scene's light needs `sky`. So the candidates
+//! ([`LambertianOptions::compare_normalisations`]) are computed, in the same pass as the map,
+//! on every few image rows (every `row_step`-th: an eighth of the pixels of an image 256 rows
+//! high or more, every row of a smaller one), on the same images, and with
+//! [`LambertianOptions::choose_normalisation`] the map takes the best by this criterion: **the
+//! most surface pixels (not in the sky mask) of those rows with r ≥ the threshold**; on a tie,
+//! the highest mean r over them; on a tie again, the first listed (the one the first pass
+//! used). The count is what the map is for — the pixels called Lambertian — and depends on the
+//! surfaces alone, whereas a mean r over every pixel is dominated by the pixels that are not
+//! Lambertian, whose r is noise: on the issue-14 test's sky-exposed series the mean r ranks the
+//! median first (0.146 against 0.140 for none) although it leaves no pixel at 0.9 and none
+//! leaves 406. Only candidates whose gain could be estimated on at least 3 images count.
+//!
+//! With `any-orientation` the candidates are scored with the `sinusoid` profile instead: R has
+//! a free phase and sign, so a gain that a wrong normalisation leaves in the images, the same
+//! in every pixel, fits every pixel of constant luminance (a camera exposed on the sky, dimmer
+//! at noon, makes them brightest at the ends of the day), and those would count; a fixed-phase
+//! profile that peaks at noon anti-correlates with such a gain. On that test series, scored by
+//! R, none would beat the sky with precision 0.79 against 1.0.
+//!
+//! The whole map is computed with [`LambertianOptions::normalisation`] in the first pass; when
+//! another candidate wins it is computed again with that one (a second decoding pass, the same
+//! map as with that normalisation given). Computing every candidate's whole map in the one pass
+//! instead would multiply the sums' memory by the number of candidates and cost, on site B (640×360
+//! JPEG), 0.2–0.4 s of CPU more on every run (+30–40 %), against 0.3 s (+60 %) for a
+//! second pass only when the first normalisation loses — which the command makes the exception
+//! by starting with the likeliest winner (`sky` with a sky mask): on site B and the bundled
+//! series, one pass for every profile but `normals` without a mask. The candidates on the rows
+//! cost 5–20 % (timings on a busy 2-core machine).
+//!
+//! The report gives every candidate's figures and, when none is a candidate, how much the
+//! normalisation changed the map on those rows ([`NormalisationEffect`]). A map with fewer than
+//! [`MIN_FRACTION_ABOVE_THRESHOLD`] (3 %) of its surface pixels at the threshold gets a warning
+//! ([`LambertianReport::nearly_empty`]): a default that collapses to nothing must not do so
+//! silently.
 //!
 //! # Clear-sky images ([`ClearSkyMethod`])
 //! Only images with the sun at least [`LambertianOptions::min_sun_elevation_deg`] up are
@@ -76,6 +112,7 @@
 //! (a cloud on the meter's element) are then left out ([`MeterCheck`]).
 
 use std::f64::consts::TAU;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use chrono::{DateTime, FixedOffset};
@@ -309,9 +346,17 @@ pub struct LambertianOptions {
     /// fog of visibility V multiplies the contrast of ground at distance d by e^(−3d/V), so
     /// 0.5 keeps images with V ≳ 4 d).
     pub contrast_fraction: f64,
-    /// Also compute the map without normalisation on every few rows, to report the
-    /// normalisation's effect (default true; ignored with [`Normalisation::None`]).
-    pub compare_unnormalised: bool,
+    /// Other normalisations computed, in the same pass, on every few image rows and compared
+    /// there with [`LambertianOptions::normalisation`] ([`NormalisationComparison`]; default
+    /// [`Normalisation::None`], which also gives the [`NormalisationEffect`]; empty: no
+    /// comparison).
+    pub compare_normalisations: Vec<Normalisation>,
+    /// Choose the normalisation from the data (module documentation): of
+    /// [`LambertianOptions::normalisation`] and [`LambertianOptions::compare_normalisations`],
+    /// the one under which most surface pixels of the compared rows reach the threshold; the
+    /// whole map is computed with `normalisation` first and again with the chosen one if it
+    /// is another (default false: `normalisation` is the map's).
+    pub choose_normalisation: bool,
     /// Images decoded and folded in at a time (0: about 64 MB of images, at least twice the
     /// number of rayon threads); while one batch is folded in, the next is decoded.
     pub batch_size: usize,
@@ -363,7 +408,8 @@ pub struct MeterCheckReport {
 }
 
 impl LambertianOptions {
-    /// Defaults for `profile`: median normalisation, no site, sun above 5°, threshold 0.9.
+    /// Defaults for `profile`: median normalisation (compared with none, not chosen), no
+    /// site, sun above 5°, threshold 0.9.
     pub fn new(profile: Profile) -> Self {
         Self {
             profile,
@@ -376,7 +422,8 @@ impl LambertianOptions {
             sky_mask: None,
             clear_visibility_m: 10_000.0,
             contrast_fraction: 0.5,
-            compare_unnormalised: true,
+            compare_normalisations: vec![Normalisation::None],
+            choose_normalisation: false,
             batch_size: 0,
             ambient_ratio: 0.2,
             meter_check: None,
@@ -461,10 +508,19 @@ pub struct LambertianReport {
     pub valid: usize,
     /// Pixels with r ≥ threshold.
     pub above_threshold: usize,
+    /// Surface pixels: not in the sky mask (and, for `normals`, with a normal) — what
+    /// [`LambertianReport::fraction_above_threshold`] is a fraction of.
+    pub surface_pixels: usize,
+    /// Fewer than [`MIN_FRACTION_ABOVE_THRESHOLD`] of the surface pixels reach the
+    /// threshold (a warning says so).
+    pub nearly_empty: bool,
     /// Pixels whose expected profile was constant (`normals` only).
     pub constant_profile: usize,
-    /// The normalisation's effect, when compared.
+    /// The normalisation's effect against none, when compared.
     pub normalisation_effect: Option<NormalisationEffect>,
+    /// The normalisations compared on the sampled rows and how the map's was chosen (`None`
+    /// without [`LambertianOptions::compare_normalisations`]).
+    pub normalisation_comparison: Option<NormalisationComparison>,
     /// Whether the `normals` and `any-orientation` expected profiles were multiplied by each
     /// image's clear-sky diffuse horizontal illuminance (images normalised to luminance).
     pub daylight_scaled: bool,
@@ -472,6 +528,17 @@ pub struct LambertianReport {
     pub timing: Timing,
     /// Things the user should know.
     pub warnings: Vec<String>,
+}
+
+impl LambertianReport {
+    /// `above_threshold / surface_pixels` (0 without surface pixels).
+    pub fn fraction_above_threshold(&self) -> f64 {
+        if self.surface_pixels > 0 {
+            self.above_threshold as f64 / self.surface_pixels as f64
+        } else {
+            0.0
+        }
+    }
 }
 
 /// One image of the map.
@@ -511,11 +578,67 @@ pub struct NormalisationEffect {
     pub above_threshold_unnormalised: usize,
 }
 
+/// One normalisation's map on the compared rows ([`NormalisationComparison`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormalisationScore {
+    /// `none`, `median` or `sky` ([`Normalisation::name`]).
+    pub normalisation: &'static str,
+    /// What the gain is estimated from ([`Normalisation::describe`]).
+    pub reference: String,
+    /// Images folded in: those whose gain this normalisation could estimate.
+    pub images: usize,
+    /// Surface pixels of the rows with a value.
+    pub valid: usize,
+    /// Surface pixels of the rows with r ≥ the threshold: the criterion.
+    pub above_threshold: usize,
+    /// Mean r over the valid ones: the tie-break (NaN without any).
+    pub mean_r: f64,
+}
+
+impl NormalisationScore {
+    /// `above_threshold` over the rows' surface pixels.
+    pub fn fraction_above_threshold(&self, surface_pixels: usize) -> f64 {
+        if surface_pixels > 0 {
+            self.above_threshold as f64 / surface_pixels as f64
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The normalisations computed on the same rows (every `row_step`-th, module documentation) of
+/// the same images, scored by the criterion of the module documentation, and the map's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormalisationComparison {
+    /// Every how many image rows the candidates are computed on (1: all of them).
+    pub row_step: u32,
+    /// The profile the candidates are scored with: the map's, but `sinusoid` for
+    /// `any-orientation` (module documentation).
+    pub criterion_profile: &'static str,
+    /// Surface pixels (not sky) on those rows.
+    pub surface_pixels: usize,
+    /// The candidates: first the one the whole map was computed with in the first pass
+    /// ([`LambertianOptions::normalisation`]), then the others.
+    pub candidates: Vec<NormalisationScore>,
+    /// Index in `candidates` of the best by the criterion: most surface pixels ≥ threshold,
+    /// then the highest mean r, then the first listed; only candidates with at least 3
+    /// images count (`None`: none has).
+    pub best: Option<usize>,
+    /// Index in `candidates` of the map's normalisation.
+    pub chosen: usize,
+    /// Whether `chosen` is `best` by choice ([`LambertianOptions::choose_normalisation`])
+    /// rather than the given normalisation.
+    pub chosen_from_data: bool,
+}
+
 /// Throughput figures.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Timing {
-    /// Images decoded (both passes).
+    /// Images decoded (all passes).
     pub images_decoded: usize,
+    /// Passes over the clear-sky images computing the whole map: 1, or 2 when the
+    /// normalisation chosen from the data is not the first pass's.
+    pub correlation_passes: usize,
     /// Decoding time summed over threads, seconds.
     pub decode_thread_s: f64,
     /// Wall-clock time folding decoded images into the sums (overlapping the decoding of
@@ -548,10 +671,17 @@ pub enum Pass {
     Contrast,
     /// Accumulating the correlation.
     Correlation,
+    /// Accumulating it again with the normalisation chosen from the data.
+    Renormalised,
 }
 
 /// Pixels sampled for the `median` normalisation.
 pub const MEDIAN_SAMPLES: usize = 65_536;
+/// A map with fewer than this fraction of its surface pixels at or above the threshold
+/// (3 %) is reported as nearly empty, with a warning: the maps of the bundled and validation
+/// series that work have 15–75 % of them there, the collapsed ones (a normalisation that
+/// divides out the light the profile follows) 0–0.2 %.
+pub const MIN_FRACTION_ABOVE_THRESHOLD: f64 = 0.03;
 /// Grey levels at or above this fraction of full scale are saturated.
 const SATURATED: f32 = 254.5 / 255.0;
 /// Sky and ground pixels sampled for the contrast.
@@ -1236,12 +1366,6 @@ struct Candidate<'a> {
     contrast: Option<f64>,
 }
 
-/// One decoded image and its gain.
-struct Decoded {
-    image: LuminanceLevels,
-    gain: f64,
-}
-
 /// Computes the Lambertian confidence map of the clear-sky images of `index`, for a camera
 /// of `width` × `height` pixels. `progress` is called after each batch with the pass, the
 /// images done and the images of the pass.
@@ -1258,21 +1382,8 @@ pub fn lambertian_map(
     progress: &mut dyn FnMut(Pass, usize, usize),
 ) -> Result<LambertianResult, LambertianError> {
     let started = Instant::now();
-    // The memory of decoded 8-bit images, handed back for the next ones
-    // (`read_luminance_levels`: decoding into fresh memory costs a tenth of the map).
-    let buffers = std::sync::Mutex::new(Vec::<Vec<u8>>::new());
-    let take_buffer = || {
-        buffers
-            .lock()
-            .ok()
-            .and_then(|mut b| b.pop())
-            .unwrap_or_default()
-    };
-    let give_back = |image: LuminanceLevels| {
-        if let Ok(mut b) = buffers.lock() {
-            b.push(image.into_buffer());
-        }
-    };
+    // The memory of decoded 8-bit images, handed back for the next ones.
+    let buffers = Mutex::new(Vec::<Vec<u8>>::new());
     let pixels = width as usize * height as usize;
     let index_name = index.source.display().to_string();
     check_options(index, pixels, options)?;
@@ -1359,107 +1470,115 @@ pub fn lambertian_map(
     } else {
         options.batch_size
     };
-    let (method, clear): (ClearSkyMethod, Vec<Candidate>) = if options.clear_sky
-        == ClearSkyRule::All
-    {
-        (ClearSkyMethod::All { by_default: false }, day)
-    } else if index.columns.clear_sky {
-        let clear = day
-            .into_iter()
-            .filter(|c| c.row.clear_sky == Some(true))
-            .collect();
-        (ClearSkyMethod::IndexFlag, clear)
-    } else if index.columns.visibility_m {
-        let min_m = options.clear_visibility_m;
-        let clear = day
-            .into_iter()
-            .filter(|c| c.row.visibility_m.is_some_and(|v| v >= min_m))
-            .collect();
-        (ClearSkyMethod::Visibility { min_m }, clear)
-    } else if let Some(mask) = &options.sky_mask {
-        let sky = sample_pixels(mask, CONTRAST_SAMPLES);
-        let ground_mask: Vec<bool> = mask.iter().map(|m| !m).collect();
-        let ground = sample_pixels(&ground_mask, CONTRAST_SAMPLES);
-        if sky.is_empty() || ground.is_empty() {
-            return Err(LambertianError::Options(format!(
-                "the sky mask has {} sky and {} ground pixels: choosing clear-sky images by \
-                 contrast needs both (or give the index a clear_sky or visibility_m column)",
-                sky.len(),
-                ground.len()
-            )));
-        }
-        let total = day.len();
-        let mut measured = Vec::with_capacity(total);
-        for (b, batch) in day.chunks(batch_size).enumerate() {
-            let results: Vec<(Result<f64, String>, Duration)> = batch
-                .par_iter()
-                .map(|c| {
-                    let t0 = Instant::now();
-                    let r =
-                        read_luminance_levels(&c.row.path, Some((width, height)), take_buffer())
-                            .map_err(|e| e.to_string())
-                            .and_then(|img| {
-                                let value = contrast(&img, &sky, &ground);
-                                give_back(img);
-                                value
-                            });
-                    (r, t0.elapsed())
-                })
+    let (method, clear): (ClearSkyMethod, Vec<Candidate>) =
+        if options.clear_sky == ClearSkyRule::All {
+            (ClearSkyMethod::All { by_default: false }, day)
+        } else if index.columns.clear_sky {
+            let clear = day
+                .into_iter()
+                .filter(|c| c.row.clear_sky == Some(true))
                 .collect();
-            for (c, (result, elapsed)) in batch.iter().zip(results) {
-                timing.images_decoded += 1;
-                timing.decode_thread_s += elapsed.as_secs_f64();
-                match result {
-                    Ok(value) => measured.push(Candidate {
-                        contrast: Some(value),
-                        ..c.clone()
-                    }),
-                    Err(reason) => {
-                        contrast_failures += 1;
-                        skipped.push(skip(c.row, reason));
+            (ClearSkyMethod::IndexFlag, clear)
+        } else if index.columns.visibility_m {
+            let min_m = options.clear_visibility_m;
+            let clear = day
+                .into_iter()
+                .filter(|c| c.row.visibility_m.is_some_and(|v| v >= min_m))
+                .collect();
+            (ClearSkyMethod::Visibility { min_m }, clear)
+        } else if let Some(mask) = &options.sky_mask {
+            let sky = sample_pixels(mask, CONTRAST_SAMPLES);
+            let ground_mask: Vec<bool> = mask.iter().map(|m| !m).collect();
+            let ground = sample_pixels(&ground_mask, CONTRAST_SAMPLES);
+            if sky.is_empty() || ground.is_empty() {
+                return Err(LambertianError::Options(format!(
+                    "the sky mask has {} sky and {} ground pixels: choosing clear-sky images by \
+                 contrast needs both (or give the index a clear_sky or visibility_m column)",
+                    sky.len(),
+                    ground.len()
+                )));
+            }
+            let total = day.len();
+            let mut measured = Vec::with_capacity(total);
+            for (b, batch) in day.chunks(batch_size).enumerate() {
+                let results: Vec<(Result<f64, String>, Duration)> = batch
+                    .par_iter()
+                    .map(|c| {
+                        let t0 = Instant::now();
+                        let r = read_luminance_levels(
+                            &c.row.path,
+                            Some((width, height)),
+                            take_buffer(&buffers),
+                        )
+                        .map_err(|e| e.to_string())
+                        .and_then(|img| {
+                            let value = contrast(&img, &sky, &ground);
+                            give_back(&buffers, img);
+                            value
+                        });
+                        (r, t0.elapsed())
+                    })
+                    .collect();
+                for (c, (result, elapsed)) in batch.iter().zip(results) {
+                    timing.images_decoded += 1;
+                    timing.decode_thread_s += elapsed.as_secs_f64();
+                    match result {
+                        Ok(value) => measured.push(Candidate {
+                            contrast: Some(value),
+                            ..c.clone()
+                        }),
+                        Err(reason) => {
+                            contrast_failures += 1;
+                            skipped.push(skip(c.row, reason));
+                        }
                     }
                 }
+                progress(
+                    Pass::Contrast,
+                    (b * batch_size + batch.len()).min(total),
+                    total,
+                );
             }
-            progress(
-                Pass::Contrast,
-                (b * batch_size + batch.len()).min(total),
-                total,
-            );
-        }
-        let mut values: Vec<f64> = measured.iter().filter_map(|c| c.contrast).collect();
-        values.sort_by(f64::total_cmp);
-        let p90 = percentile(&values, 0.9);
-        let threshold = options.contrast_fraction * p90;
-        let clear = measured
-            .into_iter()
-            .filter(|c| p90 > 0.0 && c.contrast.is_some_and(|v| v >= threshold))
-            .collect();
-        (
-            ClearSkyMethod::Contrast {
-                fraction: options.contrast_fraction,
-                p90,
-                threshold,
-            },
-            clear,
-        )
-    } else {
-        warnings.push(
-            "no clear_sky or visibility_m column in the index and no sky mask: every daytime \
+            let mut values: Vec<f64> = measured.iter().filter_map(|c| c.contrast).collect();
+            values.sort_by(f64::total_cmp);
+            let p90 = percentile(&values, 0.9);
+            let threshold = options.contrast_fraction * p90;
+            let clear = measured
+                .into_iter()
+                .filter(|c| p90 > 0.0 && c.contrast.is_some_and(|v| v >= threshold))
+                .collect();
+            (
+                ClearSkyMethod::Contrast {
+                    fraction: options.contrast_fraction,
+                    p90,
+                    threshold,
+                },
+                clear,
+            )
+        } else {
+            warnings.push(
+                "no clear_sky or visibility_m column in the index and no sky mask: every daytime \
              image is used as a clear-sky image; fog, haze or cloud in them will lower the map"
-                .to_string(),
-        );
-        (ClearSkyMethod::All { by_default: true }, day)
-    };
+                    .to_string(),
+            );
+            (ClearSkyMethod::All { by_default: true }, day)
+        };
     // Images that failed to decode during the contrast pass are counted as skipped.
     let not_clear = day_count - clear.len() - contrast_failures;
-    let uses_meter = options.profile == Profile::Luminance
-        || matches!(
-            &options.normalisation,
+    // With the normalisation chosen from the data, the candidates are compared on the same
+    // images, so the check applies when any of them uses the readings.
+    let by_meter = |n: &Normalisation| {
+        matches!(
+            n,
             Normalisation::Sky(SkyReference {
                 luminance: SkyLuminance::IndexColumn,
                 ..
             })
-        );
+        )
+    };
+    let uses_meter = options.profile == Profile::Luminance
+        || by_meter(&options.normalisation)
+        || (options.choose_normalisation && options.compare_normalisations.iter().any(by_meter));
     let (clear, meter_check) = match &options.meter_check {
         Some(check) if uses_meter && options.site.is_some() => {
             let (kept, report) = check_meter(check, clear);
@@ -1507,27 +1626,351 @@ pub fn lambertian_map(
         });
     }
 
-    // 3. The correlation pass.
-    let comparison = (options.compare_unnormalised && options.normalisation != Normalisation::None)
-        .then(|| ComparisonRows::new(width, height));
-    let mut acc = Accumulator::new(&options.profile, pixels, None);
-    let mut acc_raw = comparison
-        .as_ref()
-        .map(|rows| Accumulator::new(&options.profile, rows.pixels(), Some(rows)));
-    let total = clear.len();
-    let mut used = Vec::with_capacity(total);
-    let mut phase_suns: Vec<(SunPosition, f64)> = Vec::new();
-    // The daylight level multiplying the normals' and any-orientation's expected profiles:
-    // with images normalised to luminance, the clear-sky diffuse horizontal illuminance of
-    // the sky model (the paper's E_a = c E_d, so it stands for the sun's level too); with
-    // images normalised by the scene, 1 (eqs. 19–20 as they stand).
-    let level_perez = daylight_model(&options.normalisation);
-    let daylight = |sun: &SunPosition| match &level_perez {
+    // 3. The correlation pass: the whole map with the first normalisation, the others on the
+    // comparison rows.
+    let mut normalisations: Vec<&Normalisation> = vec![&options.normalisation];
+    for n in &options.compare_normalisations {
+        if !normalisations.contains(&n) {
+            normalisations.push(n);
+        }
+    }
+    let rows = (normalisations.len() > 1).then(|| ComparisonRows::new(width, height));
+    let context = PassContext {
+        options,
+        width,
+        height,
+        batch_size,
+        buffers: &buffers,
+    };
+    let first = correlation_pass(
+        &context,
+        &clear,
+        normalisations[0],
+        &normalisations[1..],
+        rows.as_ref(),
+        &mut timing,
+        &mut |done, total| progress(Pass::Correlation, done, total),
+    );
+    let surface = surface_mask(options, pixels);
+    let first_map = finish_map(
+        &first,
+        options,
+        normalisations[0],
+        &index_name,
+        &describe_counts,
+    );
+
+    // 4. The candidates on the rows, and the map's normalisation.
+    let threshold = options.threshold as f32;
+    let mut comparison = None;
+    let mut row_maps: Vec<Vec<f32>> = Vec::new();
+    let mut chosen = 0;
+    if let Some(rows) = &rows {
+        let surface_rows = rows.gather(&surface);
+        let mut scores = Vec::with_capacity(normalisations.len());
+        for (k, normalisation) in normalisations.iter().enumerate() {
+            // The map's own profile on the rows (for the effect), and what is scored.
+            let (images, own) = if k == 0 {
+                let r = match &first_map {
+                    Ok(m) => rows.gather(&m.r),
+                    Err(_) => vec![f32::NAN; rows.pixels()],
+                };
+                (first.used.len(), r)
+            } else {
+                let (acc, images) = &first.row_accumulators[k - 1];
+                (*images, acc.r())
+            };
+            let (images, mut r) = match first.criterion_accumulators.get(k) {
+                Some((acc, images)) => (*images, acc.r()),
+                None => (images, own.clone()),
+            };
+            for (v, &s) in r.iter_mut().zip(&surface_rows) {
+                if !s {
+                    *v = f32::NAN;
+                }
+            }
+            scores.push(score_rows(normalisation, images, &r, threshold));
+            row_maps.push(own);
+        }
+        let usable =
+            |k: usize| scores[k].images >= 3 && (k > 0 || first_map.is_ok()) && scores[k].valid > 0;
+        let criterion_profile = if first.criterion_accumulators.is_empty() {
+            options.profile.name()
+        } else {
+            Profile::Sinusoid.name()
+        };
+        let mut best: Option<usize> = None;
+        for k in (0..scores.len()).filter(|&k| usable(k)) {
+            let better = match best {
+                None => true,
+                Some(b) => {
+                    let key = |s: &NormalisationScore| {
+                        (
+                            s.above_threshold,
+                            if s.mean_r.is_finite() {
+                                s.mean_r
+                            } else {
+                                f64::NEG_INFINITY
+                            },
+                        )
+                    };
+                    let (a, b) = (key(&scores[k]), key(&scores[b]));
+                    a.0 > b.0 || (a.0 == b.0 && a.1 > b.1)
+                }
+            };
+            if better {
+                best = Some(k);
+            }
+        }
+        if options.choose_normalisation {
+            chosen = best.unwrap_or(0);
+        }
+        comparison = Some(NormalisationComparison {
+            row_step: rows.step,
+            criterion_profile,
+            surface_pixels: surface_rows.iter().filter(|&&s| s).count(),
+            candidates: scores,
+            best,
+            chosen,
+            chosen_from_data: options.choose_normalisation,
+        });
+    }
+    let normalisation = normalisations[chosen];
+    let (pass, map) = if chosen == 0 {
+        (first, first_map?)
+    } else {
+        // One map's sums in memory at a time.
+        drop(first_map);
+        drop(first);
+        let pass = correlation_pass(
+            &context,
+            &clear,
+            normalisation,
+            &[],
+            None,
+            &mut timing,
+            &mut |done, total| progress(Pass::Renormalised, done, total),
+        );
+        // The first pass's skipped images were those of its normalisation: this pass's
+        // replace them.
+        let map = finish_map(&pass, options, normalisation, &index_name, &describe_counts)?;
+        (pass, map)
+    };
+    skipped.extend(pass.skipped);
+    let used = pass.used;
+    let FinishedMap {
+        r,
+        azimuth,
+        constant_profile,
+    } = map;
+
+    // 5. Figures.
+    let valid = r.iter().filter(|v| v.is_finite()).count();
+    let above = r.iter().filter(|&&v| v >= threshold).count();
+    let surface_pixels = surface.iter().filter(|&&s| s).count();
+    let normalisation_effect = match (&rows, &comparison) {
+        (Some(rows), Some(_)) if *normalisation != Normalisation::None => normalisations
+            .iter()
+            .position(|n| **n == Normalisation::None)
+            .map(|k| rows.effect(&r, &row_maps[k], threshold)),
+        _ => None,
+    };
+    let fraction = if surface_pixels > 0 {
+        above as f64 / surface_pixels as f64
+    } else {
+        0.0
+    };
+    let nearly_empty = fraction < MIN_FRACTION_ABOVE_THRESHOLD;
+    if nearly_empty {
+        let others = match &comparison {
+            Some(c) => format!(
+                "; on the compared rows (1 in {}{}): {}",
+                c.row_step,
+                if c.criterion_profile == options.profile.name() {
+                    String::new()
+                } else {
+                    format!(", scored with the {} profile", c.criterion_profile)
+                },
+                c.candidates
+                    .iter()
+                    .map(|s| format!(
+                        "{} {:.1} %",
+                        s.normalisation,
+                        100.0 * s.fraction_above_threshold(c.surface_pixels)
+                    ))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            None => String::new(),
+        };
+        warnings.push(format!(
+            "only {above} of {surface_pixels} surface pixels ({:.2} %) have r ≥ {} with the \
+             {} profile and {} normalisation{others}: fewer than {} %, the map finds almost no \
+             Lambertian surface (is the profile right for this scene, are the clear-sky images \
+             clear, does the camera's gain follow what the normalisation assumes?)",
+            100.0 * fraction,
+            options.threshold,
+            options.profile.name(),
+            normalisation.name(),
+            100.0 * MIN_FRACTION_ABOVE_THRESHOLD,
+        ));
+    }
+    let level_perez = daylight_model(normalisation);
+    timing.wall_s = started.elapsed().as_secs_f64();
+    timing.images_per_s = used.len() as f64 / timing.wall_s.max(1e-9);
+    Ok(LambertianResult {
+        map: LambertianMap {
+            width,
+            height,
+            r,
+            azimuth_deg: azimuth,
+        },
+        report: LambertianReport {
+            profile: options.profile.name(),
+            normalisation: normalisation.name(),
+            normalisation_reference: normalisation.describe(),
+            clear_sky: method,
+            rows: index.rows.len(),
+            low_sun,
+            not_clear,
+            meter_check,
+            images: used,
+            skipped,
+            threshold: options.threshold,
+            pixels,
+            valid,
+            above_threshold: above,
+            surface_pixels,
+            nearly_empty,
+            constant_profile,
+            normalisation_effect,
+            normalisation_comparison: comparison,
+            daylight_scaled: level_perez.is_some()
+                && matches!(
+                    options.profile,
+                    Profile::Normals { .. } | Profile::AnyOrientation
+                ),
+            timing,
+            warnings,
+        },
+    })
+}
+
+/// What a correlation pass needs besides its normalisations.
+struct PassContext<'a> {
+    options: &'a LambertianOptions,
+    width: u32,
+    height: u32,
+    batch_size: usize,
+    /// The memory of decoded 8-bit images, handed back for the next ones
+    /// (`read_luminance_levels`: decoding into fresh memory costs a tenth of the map).
+    buffers: &'a Mutex<Vec<Vec<u8>>>,
+}
+
+fn take_buffer(buffers: &Mutex<Vec<Vec<u8>>>) -> Vec<u8> {
+    buffers
+        .lock()
+        .ok()
+        .and_then(|mut b| b.pop())
+        .unwrap_or_default()
+}
+
+fn give_back(buffers: &Mutex<Vec<Vec<u8>>>, image: LuminanceLevels) {
+    if let Ok(mut b) = buffers.lock() {
+        b.push(image.into_buffer());
+    }
+}
+
+/// What a correlation pass folded in.
+struct PassOutput {
+    /// The whole map's sums, with the pass's normalisation.
+    accumulator: Accumulator,
+    /// Each row candidate's sums on the comparison rows, and the images folded into them.
+    row_accumulators: Vec<(Accumulator, usize)>,
+    /// `any-orientation`: the sums of the sinusoid criterion on the rows, for the pass's
+    /// normalisation then each row candidate (empty for the other profiles).
+    criterion_accumulators: Vec<(Accumulator, usize)>,
+    /// The images in the whole map.
+    used: Vec<UsedImage>,
+    /// Images that could not be decoded or normalised for the whole map.
+    skipped: Vec<SkippedRow>,
+    /// Images of the pass.
+    tried: usize,
+}
+
+/// One decoded image and its gains: the whole map's normalisation's, then each row
+/// candidate's.
+struct Decoded {
+    image: LuminanceLevels,
+    gains: Vec<Result<f64, String>>,
+}
+
+/// The daylight level multiplying the normals' and any-orientation's expected profiles: with
+/// images normalised to luminance, the clear-sky diffuse horizontal illuminance of the sky
+/// model (the paper's E_a = c E_d, so it stands for the sun's level too); with images
+/// normalised by the scene, 1 (eqs. 19–20 as they stand).
+fn daylight_level(perez: &Option<PerezParameters>, sun: &SunPosition) -> f64 {
+    match perez {
         Some(p) => {
             sky_illuminance_on_surface_lx(p, &sun.direction(), &Direction::ZENITH).unwrap_or(0.0)
         }
         None => 1.0,
+    }
+}
+
+/// Decodes the clear-sky images batch by batch and folds them into the whole map's sums
+/// with `map_normalisation`, and into each of `row_candidates`' sums on `rows`. An image
+/// whose gain a normalisation cannot estimate is left out of that normalisation's sums
+/// only (and skipped when it is the map's).
+fn correlation_pass(
+    context: &PassContext<'_>,
+    clear: &[Candidate<'_>],
+    map_normalisation: &Normalisation,
+    row_candidates: &[&Normalisation],
+    rows: Option<&ComparisonRows>,
+    timing: &mut Timing,
+    progress: &mut dyn FnMut(usize, usize),
+) -> PassOutput {
+    let PassContext {
+        options,
+        width,
+        height,
+        batch_size,
+        buffers,
+    } = *context;
+    let pixels = width as usize * height as usize;
+    timing.correlation_passes += 1;
+    let mut accumulator = Accumulator::new(&options.profile, pixels, None);
+    let rows = rows.filter(|_| !row_candidates.is_empty());
+    let mut row_accumulators: Vec<(Accumulator, usize)> = match rows {
+        Some(rows) => row_candidates
+            .iter()
+            .map(|_| {
+                (
+                    Accumulator::new(&options.profile, rows.pixels(), Some(rows)),
+                    0,
+                )
+            })
+            .collect(),
+        None => Vec::new(),
     };
+    let normalisations: Vec<&Normalisation> = std::iter::once(map_normalisation)
+        .chain(row_candidates.iter().copied().filter(|_| rows.is_some()))
+        .collect();
+    // any-orientation's R has a free phase and sign, so its candidates are scored with the
+    // sinusoid (module documentation): its sums for every normalisation.
+    let mut criterion_accumulators: Vec<(Accumulator, usize)> = match (rows, &options.profile) {
+        (Some(rows), Profile::AnyOrientation) => normalisations
+            .iter()
+            .map(|_| (Accumulator::new(&Profile::Sinusoid, rows.pixels(), None), 0))
+            .collect(),
+        _ => Vec::new(),
+    };
+    let levels: Vec<Option<PerezParameters>> =
+        normalisations.iter().map(|n| daylight_model(n)).collect();
+    let total = clear.len();
+    let mut used = Vec::with_capacity(total);
+    let mut skipped = Vec::new();
     // Decoding batch b + 1 overlaps folding batch b into the sums (rayon::join), so two
     // batches of decoded images are in memory at most.
     let decode_batch = |batch: &[Candidate<'_>]| -> Vec<(Result<Decoded, String>, Duration)> {
@@ -1535,12 +1978,16 @@ pub fn lambertian_map(
             .par_iter()
             .map(|c| {
                 let t0 = Instant::now();
-                let r = read_luminance_levels(&c.row.path, Some((width, height)), take_buffer())
-                    .map_err(|e| e.to_string())
-                    .and_then(|image| {
-                        let gain = image_gain(&image, c, &options.normalisation)?;
-                        Ok(Decoded { image, gain })
-                    });
+                let r =
+                    read_luminance_levels(&c.row.path, Some((width, height)), take_buffer(buffers))
+                        .map_err(|e| e.to_string())
+                        .map(|image| {
+                            let gains = normalisations
+                                .iter()
+                                .map(|n| image_gain(&image, c, n))
+                                .collect();
+                            Decoded { image, gains }
+                        });
                 (r, t0.elapsed())
             })
             .collect()
@@ -1563,63 +2010,106 @@ pub fn lambertian_map(
             }
             let normalised: Vec<_> = good
                 .iter()
-                .map(|(c, d)| (&d.image, d.image.unit() / d.gain, *c))
+                .filter_map(|(c, d)| match &d.gains[0] {
+                    Ok(gain) => Some((&d.image, d.image.unit() / gain, *c)),
+                    Err(_) => None,
+                })
                 .collect();
-            acc.push_levels(&normalised, &daylight);
-            if let (Some(raw), Some(rows)) = (&mut acc_raw, &comparison) {
+            accumulator.push_levels(&normalised, &|sun| daylight_level(&levels[0], sun));
+            if let Some(rows) = rows {
                 let gathered: Vec<LuminanceLevels> = good
                     .iter()
                     .map(|(_, d)| rows.gather_levels(&d.image))
                     .collect();
-                let unnormalised: Vec<_> = good
-                    .iter()
-                    .zip(&gathered)
-                    .map(|((c, _), levels)| (levels, levels.unit(), *c))
-                    .collect();
-                raw.push_levels(&unnormalised, &daylight);
-            }
-            for (c, d) in &good {
-                if let (Profile::AnyOrientation, Some(sun)) = (&options.profile, c.sun) {
-                    phase_suns.push((sun, daylight(&sun)));
+                for (k, (acc, images)) in row_accumulators.iter_mut().enumerate() {
+                    let items: Vec<_> = good
+                        .iter()
+                        .zip(&gathered)
+                        .filter_map(|((c, d), levels)| match &d.gains[k + 1] {
+                            Ok(gain) => Some((levels, levels.unit() / gain, *c)),
+                            Err(_) => None,
+                        })
+                        .collect();
+                    *images += items.len();
+                    acc.push_levels(&items, &|sun| daylight_level(&levels[k + 1], sun));
                 }
-                used.push(UsedImage {
-                    line: c.row.line,
-                    file: c.row.file.clone(),
-                    time: c.row.time,
-                    sun: c.sun,
-                    expected: c.expected,
-                    gain: d.gain,
-                    contrast: c.contrast,
-                });
+                for (k, (acc, images)) in criterion_accumulators.iter_mut().enumerate() {
+                    let items: Vec<_> = good
+                        .iter()
+                        .zip(&gathered)
+                        .filter_map(|((c, d), levels)| match &d.gains[k] {
+                            Ok(gain) => Some((levels, levels.unit() / gain, *c)),
+                            Err(_) => None,
+                        })
+                        .collect();
+                    *images += items.len();
+                    acc.push_levels(&items, &|_| 1.0);
+                }
             }
-            for (_, d) in good {
-                give_back(d.image);
+            for (c, d) in good {
+                match &d.gains[0] {
+                    Ok(gain) => used.push(UsedImage {
+                        line: c.row.line,
+                        file: c.row.file.clone(),
+                        time: c.row.time,
+                        sun: c.sun,
+                        expected: c.expected,
+                        gain: *gain,
+                        contrast: c.contrast,
+                    }),
+                    Err(reason) => skipped.push(skip(c.row, reason.clone())),
+                }
+                give_back(buffers, d.image);
             }
             timing.accumulate_s += t0.elapsed().as_secs_f64();
         };
         let (next, ()) = rayon::join(|| next_batch.map(|nb| decode_batch(nb)), fold);
         pending = next;
-        progress(
-            Pass::Correlation,
-            (b * batch_size + batch.len()).min(total),
-            total,
-        );
+        progress((b * batch_size + batch.len()).min(total), total);
     }
+    PassOutput {
+        accumulator,
+        row_accumulators,
+        criterion_accumulators,
+        used,
+        skipped,
+        tried: total,
+    }
+}
+
+/// The whole map of a pass.
+struct FinishedMap {
+    r: Vec<f32>,
+    azimuth: Option<Vec<f32>>,
+    constant_profile: usize,
+}
+
+/// The map of a pass's sums: r per pixel (NaN on the sky mask), and the azimuths of
+/// `any-orientation`.
+///
+/// # Errors
+/// Fewer than 3 images, or a profile that does not vary over them.
+fn finish_map(
+    pass: &PassOutput,
+    options: &LambertianOptions,
+    normalisation: &Normalisation,
+    index_name: &str,
+    describe_counts: &dyn Fn() -> String,
+) -> Result<FinishedMap, LambertianError> {
+    let used = &pass.used;
     if used.len() < 3 {
         return Err(LambertianError::TooFewImages {
-            index: index_name,
+            index: index_name.to_string(),
             count: used.len(),
             detail: format!(
                 "{}; {} of them could not be used",
                 describe_counts(),
-                total - used.len()
+                pass.tried - used.len()
             ),
         });
     }
-
-    // 4. The maps.
     let mut constant_profile = 0;
-    let (mut r, mut azimuth) = match &acc {
+    let (mut r, mut azimuth) = match &pass.accumulator {
         Accumulator::Scalar(a) => {
             if !a.profile_varies() {
                 return Err(LambertianError::ConstantProfile {
@@ -1641,6 +2131,12 @@ pub fn lambertian_map(
                 });
             }
             let fits = a.fits();
+            let level = daylight_model(normalisation);
+            let phase_suns: Vec<(SunPosition, f64)> = used
+                .iter()
+                .filter_map(|u| u.sun)
+                .map(|sun| (sun, daylight_level(&level, &sun)))
+                .collect();
             let lookup =
                 AzimuthLookup::new(&vertical_phase_table(&phase_suns, options.ambient_ratio));
             let azimuth: Vec<f32> = fits
@@ -1668,47 +2164,51 @@ pub fn lambertian_map(
             }
         }
     }
-    let threshold = options.threshold as f32;
-    let valid = r.iter().filter(|v| v.is_finite()).count();
-    let above = r.iter().filter(|&&v| v >= threshold).count();
-    let normalisation_effect = acc_raw
-        .zip(comparison)
-        .map(|(raw, rows)| rows.effect(&r, &raw.r(), threshold));
-    timing.wall_s = started.elapsed().as_secs_f64();
-    timing.images_per_s = used.len() as f64 / timing.wall_s.max(1e-9);
-    Ok(LambertianResult {
-        map: LambertianMap {
-            width,
-            height,
-            r,
-            azimuth_deg: azimuth,
-        },
-        report: LambertianReport {
-            profile: options.profile.name(),
-            normalisation: options.normalisation.name(),
-            normalisation_reference: options.normalisation.describe(),
-            clear_sky: method,
-            rows: index.rows.len(),
-            low_sun,
-            not_clear,
-            meter_check,
-            images: used,
-            skipped,
-            threshold: options.threshold,
-            pixels,
-            valid,
-            above_threshold: above,
-            constant_profile,
-            normalisation_effect,
-            daylight_scaled: level_perez.is_some()
-                && matches!(
-                    options.profile,
-                    Profile::Normals { .. } | Profile::AnyOrientation
-                ),
-            timing,
-            warnings,
-        },
+    Ok(FinishedMap {
+        r,
+        azimuth,
+        constant_profile,
     })
+}
+
+/// The surface pixels: not in the sky mask, and with a normal for `normals`.
+fn surface_mask(options: &LambertianOptions, pixels: usize) -> Vec<bool> {
+    (0..pixels)
+        .map(|p| {
+            !options.sky_mask.as_ref().is_some_and(|m| m[p])
+                && match &options.profile {
+                    Profile::Normals { normals, .. } => normals[p][0].is_finite(),
+                    _ => true,
+                }
+        })
+        .collect()
+}
+
+/// A candidate's figures on the rows (`r` NaN off the surface).
+fn score_rows(
+    normalisation: &Normalisation,
+    images: usize,
+    r: &[f32],
+    threshold: f32,
+) -> NormalisationScore {
+    let (mut valid, mut above, mut sum) = (0usize, 0usize, 0.0f64);
+    for &v in r.iter().filter(|v| v.is_finite()) {
+        valid += 1;
+        above += usize::from(v >= threshold);
+        sum += f64::from(v);
+    }
+    NormalisationScore {
+        normalisation: normalisation.name(),
+        reference: normalisation.describe(),
+        images,
+        valid,
+        above_threshold: above,
+        mean_r: if valid > 0 {
+            sum / valid as f64
+        } else {
+            f64::NAN
+        },
+    }
 }
 
 /// Leaves out of `clear` the images whose luminance reading disagrees with the clear sky
@@ -1937,10 +2437,12 @@ impl Accumulator {
         let sun = |c: &Candidate| c.sun.expect("checked: the profile needs the site");
         match self {
             Accumulator::Scalar(a) => {
+                // Without a shared value (any-orientation), the sinusoid its candidate
+                // normalisations are scored with.
                 let items: Vec<_> = samples
                     .iter()
                     .zip(candidates)
-                    .map(|(s, c)| (*s, c.expected.expect("scalar profile value")))
+                    .map(|(s, c)| (*s, c.expected.unwrap_or_else(|| north_sinusoid(&sun(c)))))
                     .collect();
                 a.push_batch(&items);
             }
@@ -2156,7 +2658,13 @@ fn check_options(
             ));
         }
     }
-    if let Normalisation::Sky(reference) = &options.normalisation {
+    let normalisations = std::iter::once(&options.normalisation)
+        .chain(&options.compare_normalisations)
+        .filter_map(|n| match n {
+            Normalisation::Sky(reference) => Some(reference),
+            _ => None,
+        });
+    for reference in normalisations {
         if reference.pixels.is_empty() {
             return bad("the sky normalisation needs sky pixels: the sky mask is empty".into());
         }
@@ -2258,12 +2766,19 @@ fn image_gain(
                         None
                     } else {
                         let m = f64::from(median(&mut sky));
-                        Some(match reference.luminance {
+                        match reference.luminance {
                             SkyLuminance::IndexColumn => {
-                                m / candidate.row.luminance_cd_m2.expect("checked")
+                                match candidate.row.luminance_cd_m2.filter(|&l| l > 0.0) {
+                                    Some(l) => Some(m / l),
+                                    None => {
+                                        return Err("no positive luminance_cd_m2 value (the sky \
+                                                    normalisation divides by it)"
+                                            .into())
+                                    }
+                                }
                             }
-                            _ => m,
-                        })
+                            _ => Some(m),
+                        }
                     }
                 }
             };
@@ -2707,6 +3222,224 @@ mod tests {
         assert!(effect.above_threshold_unnormalised < effect.above_threshold_normalised);
     }
 
+    /// A camera exposed on a bright sky (issue 14, as the validation series of site B): 16 ×
+    /// 64 pixels, the top 8 rows sky of luminance S = 1.5 (1 + 0.2 cos H), H the sun's hour
+    /// angle, and below them, on three columns in four (on none without `lambertian`),
+    /// Lambertian surfaces of albedo 0.2–0.5 lit by E = 0.3 + cos H, the other pixels lit by
+    /// E too but with an albedo drawn anew in each image (0.1–0.5, a car park). Each image
+    /// is exposed so that the sky reaches 235 of 255 — the gain
+    /// follows the sky, not the scene, so the grey levels keep most of the day's change of
+    /// light, which dividing by the image's median (a surface pixel) takes out — with 0.5
+    /// grey levels of noise, in 8 bits. Returns the index, the surface pixels and the sky.
+    fn sky_exposed_series(dir: &Path, lambertian: bool) -> (SeriesIndex, Vec<bool>, Vec<bool>) {
+        let (w, h) = (16u32, 64u32);
+        let site = Site::new(48.77, 2.01, 100.0).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(14);
+        let sky: Vec<bool> = (0..w * h).map(|p| p < 8 * w).collect();
+        let surface: Vec<bool> = (0..w * h)
+            .map(|p| lambertian && !sky[p as usize] && p % 4 != 3)
+            .collect();
+        let albedo: Vec<f64> = (0..w * h).map(|_| rng.random_range(0.2..0.5)).collect();
+        let mut csv = String::from("file,time\n");
+        for day in 0..3 {
+            for k in 0..14 {
+                let minutes = 7 * 60 + k * 40;
+                let time = format!(
+                    "2024-03-{:02}T{:02}:{:02}:00Z",
+                    18 + day,
+                    minutes / 60,
+                    minutes % 60
+                );
+                let sun = sun_position(&site, &parse_time(&time).unwrap(), &SunOptions::default())
+                    .unwrap();
+                let c = sun.hour_angle_rad.cos();
+                let (s_sky, e) = (1.5 * (1.0 + 0.2 * c), 0.3 + c);
+                let img: Vec<u8> = (0..(w * h) as usize)
+                    .map(|p| {
+                        let l = if sky[p] {
+                            s_sky
+                        } else if surface[p] {
+                            albedo[p] * e
+                        } else {
+                            rng.random_range(0.1..0.5) * e
+                        };
+                        let grey = 235.0 * l / s_sky + 0.5 * (rng.random_range(0.0..1.0) - 0.5);
+                        grey.round().clamp(0.0, 255.0) as u8
+                    })
+                    .collect();
+                let name = format!("d{day}_{k:02}.png");
+                image::GrayImage::from_raw(w, h, img)
+                    .unwrap()
+                    .save(dir.join(&name))
+                    .unwrap();
+                csv.push_str(&format!("{name},{time}\n"));
+            }
+        }
+        std::fs::write(dir.join("index.csv"), csv).unwrap();
+        let index = SeriesIndex::read(&dir.join("index.csv"), dir).unwrap();
+        (index, surface, sky)
+    }
+
+    fn sky_exposed_options() -> LambertianOptions {
+        let mut options = LambertianOptions::new(Profile::Sinusoid);
+        options.site = Some(Site::new(48.77, 2.01, 100.0).unwrap());
+        options.clear_sky = ClearSkyRule::All;
+        options.min_sun_elevation_deg = -90.0;
+        options
+    }
+
+    /// Precision and recall of `r ≥ 0.9` against the surface pixels.
+    fn scores(r: &[f32], surface: &[bool]) -> (f64, f64) {
+        let found = r.iter().zip(surface).filter(|(v, _)| **v >= 0.9);
+        let (hits, right) = found.fold((0, 0), |(n, t), (_, &s)| (n + 1, t + usize::from(s)));
+        let relevant = surface.iter().filter(|&&s| s).count();
+        (
+            right as f64 / hits.max(1) as f64,
+            right as f64 / relevant.max(1) as f64,
+        )
+    }
+
+    /// Issue 14: on a camera exposed on the sky, the median normalisation leaves the map all
+    /// but empty; chosen from the data, the normalisation is none, the map computed again
+    /// with it (the first pass had the median) is the `none` map bit for bit, and it finds
+    /// the surfaces. Given, the median is kept, the comparison says none would win, and the
+    /// nearly empty map warns.
+    #[test]
+    fn issue_14_auto_normalisation_keeps_the_light_a_sky_exposed_camera_records() {
+        let dir = tempfile::tempdir().unwrap();
+        let (index, surface, sky) = sky_exposed_series(dir.path(), true);
+        let (w, h) = (16, 64);
+        let mut options = sky_exposed_options();
+        options.normalisation = Normalisation::Median;
+        options.compare_normalisations = vec![Normalisation::None];
+        options.choose_normalisation = true;
+        let auto = lambertian_map(&index, w, h, &options, &mut |_, _, _| {}).unwrap();
+        let report = &auto.report;
+        let c = report.normalisation_comparison.as_ref().unwrap();
+        assert_eq!(report.normalisation, "none", "{c:?}");
+        assert_eq!((c.best, c.chosen, c.chosen_from_data), (Some(1), 1, true));
+        assert_eq!(c.row_step, 2);
+        assert_eq!(
+            c.surface_pixels,
+            32 * w as usize,
+            "every other row, no sky mask"
+        );
+        let (median, none) = (&c.candidates[0], &c.candidates[1]);
+        assert_eq!(
+            (median.normalisation, none.normalisation),
+            ("median", "none")
+        );
+        assert_eq!((median.images, none.images), (42, 42));
+        assert!(
+            median.fraction_above_threshold(c.surface_pixels) < 0.1
+                && none.fraction_above_threshold(c.surface_pixels) > 0.6,
+            "{c:?}"
+        );
+        assert_eq!(report.timing.correlation_passes, 2);
+        assert_eq!(report.timing.images_decoded, 84);
+        assert!(report.images.iter().all(|i| i.gain == 1.0));
+        assert!(
+            !report.nearly_empty && report.warnings.is_empty(),
+            "{report:?}"
+        );
+        let (precision, recall) = scores(&auto.map.r, &surface);
+        assert!(precision > 0.99 && recall > 0.95, "{precision} {recall}");
+        // The map without normalisation computed directly.
+        let mut none_options = sky_exposed_options();
+        none_options.normalisation = Normalisation::None;
+        none_options.compare_normalisations.clear();
+        let direct = lambertian_map(&index, w, h, &none_options, &mut |_, _, _| {}).unwrap();
+        assert!(direct.report.normalisation_comparison.is_none());
+        assert_eq!(direct.report.timing.correlation_passes, 1);
+        assert!(auto
+            .map
+            .r
+            .iter()
+            .zip(&direct.map.r)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        // Its rows are the candidate's figures.
+        let rows = ComparisonRows::new(w, h);
+        let on_rows = score_rows(&Normalisation::None, 42, &rows.gather(&direct.map.r), 0.9);
+        assert_eq!(on_rows, *none);
+
+        // The median given: kept, with the comparison and the warning.
+        options.choose_normalisation = false;
+        let given = lambertian_map(&index, w, h, &options, &mut |_, _, _| {}).unwrap();
+        let c = given.report.normalisation_comparison.as_ref().unwrap();
+        assert_eq!(given.report.normalisation, "median");
+        assert_eq!((c.best, c.chosen, c.chosen_from_data), (Some(1), 0, false));
+        assert_eq!(given.report.timing.correlation_passes, 1);
+        assert!(given.report.nearly_empty, "{:?}", given.report);
+        let warning = given.report.warnings.join("\n");
+        assert!(
+            warning.contains("fewer than 3 %") && warning.contains("none "),
+            "{warning}"
+        );
+        let effect = given.report.normalisation_effect.unwrap();
+        assert!(effect.above_threshold_unnormalised > 10 * effect.above_threshold_normalised);
+
+        // With the sky mask, the sky is a candidate too: the gain it estimates is the
+        // camera's, constant here (the sky is at 235 in every image), so the sky and none
+        // give the same map; on the tie the first pass's, the sky, is kept, in one pass.
+        let mut options = sky_exposed_options();
+        options.sky_mask = Some(sky.clone());
+        options.normalisation = Normalisation::Sky(SkyReference {
+            pixels: sample_pixels(&sky, 64),
+            luminance: SkyLuminance::Uniform,
+        });
+        options.compare_normalisations = vec![Normalisation::None, Normalisation::Median];
+        options.choose_normalisation = true;
+        let masked = lambertian_map(&index, w, h, &options, &mut |_, _, _| {}).unwrap();
+        let c = masked.report.normalisation_comparison.as_ref().unwrap();
+        assert_eq!(masked.report.normalisation, "sky", "{c:?}");
+        assert_eq!(
+            c.candidates[0].above_threshold,
+            c.candidates[1].above_threshold
+        );
+        assert_eq!((c.best, c.chosen), (Some(0), 0));
+        assert_eq!(
+            c.surface_pixels,
+            28 * w as usize,
+            "every other row below the sky"
+        );
+        assert_eq!(masked.report.timing.correlation_passes, 1);
+        let (precision, recall) = scores(&masked.map.r, &surface);
+        assert!(precision > 0.99 && recall > 0.95, "{precision} {recall}");
+        assert_eq!(masked.report.surface_pixels, 56 * w as usize);
+    }
+
+    /// Issue 14: a series with no Lambertian pixel cannot give a map silently — whatever the
+    /// normalisation chosen, the report warns that fewer than 3 % of the surface pixels
+    /// reach the threshold.
+    #[test]
+    fn issue_14_a_map_without_lambertian_pixels_warns() {
+        let dir = tempfile::tempdir().unwrap();
+        let (index, _, sky) = sky_exposed_series(dir.path(), false);
+        let mut options = sky_exposed_options();
+        options.sky_mask = Some(sky);
+        options.normalisation = Normalisation::None;
+        options.compare_normalisations = vec![Normalisation::Median];
+        options.choose_normalisation = true;
+        let result = lambertian_map(&index, 16, 64, &options, &mut |_, _, _| {}).unwrap();
+        let report = &result.report;
+        assert!(report.nearly_empty, "{report:?}");
+        assert!(report.fraction_above_threshold() < MIN_FRACTION_ABOVE_THRESHOLD);
+        assert_eq!(report.surface_pixels, 56 * 16);
+        assert_eq!(report.warnings.len(), 1, "{:?}", report.warnings);
+        let w = &report.warnings[0];
+        assert!(
+            w.contains("of 896 surface pixels") && w.contains("fewer than 3 %"),
+            "{w}"
+        );
+        let c = report.normalisation_comparison.as_ref().unwrap();
+        for s in &c.candidates {
+            assert!(
+                s.fraction_above_threshold(c.surface_pixels) < MIN_FRACTION_ABOVE_THRESHOLD,
+                "{c:?}"
+            );
+        }
+    }
+
     /// A meter reading 5 × the clear-sky model (its calibration, divided out by the median)
     /// with one image 30 % brighter (a cloud on its element): the check leaves that image
     /// out and the pixel lit by the clear sky correlates perfectly; without the check the
@@ -2917,7 +3650,13 @@ mod tests {
             result.report.clear_sky,
             ClearSkyMethod::All { by_default: true }
         );
-        assert_eq!(result.report.warnings.len(), 1);
+        // Raw grey levels with a random gain per image: no pixel reaches the threshold, and a
+        // second warning says so.
+        let warnings = &result.report.warnings;
+        assert_eq!(warnings.len(), 2, "{warnings:?}");
+        assert!(warnings[0].contains("every daytime image"), "{warnings:?}");
+        assert!(result.report.nearly_empty);
+        assert!(warnings[1].contains("fewer than 3 %"), "{warnings:?}");
     }
 
     #[test]
