@@ -131,18 +131,52 @@ pub enum ContrastError {
     AllSaturated(usize),
 }
 
-/// The Sobel gradient (÷ 8) of the interior pixel `(x, y)`.
-#[inline]
-fn sobel(image: &[f32], width: usize, x: usize, y: usize) -> (f32, f32) {
-    let (up, row, down) = (
-        &image[(y - 1) * width..y * width],
-        &image[y * width..(y + 1) * width],
-        &image[(y + 1) * width..(y + 2) * width],
-    );
-    let gx =
-        (up[x + 1] + 2.0 * row[x + 1] + down[x + 1]) - (up[x - 1] + 2.0 * row[x - 1] + down[x - 1]);
-    let gy = (down[x - 1] + 2.0 * down[x] + down[x + 1]) - (up[x - 1] + 2.0 * up[x] + up[x + 1]);
-    (gx / 8.0, gy / 8.0)
+/// The Sobel gradient energy (÷ 8 per component) of a row from the rows above and below it,
+/// into `out` (0 at the row's two ends).
+fn row_energy(up: &[f32], row: &[f32], down: &[f32], out: &mut [f32]) {
+    let n = row.len();
+    out[0] = 0.0;
+    out[n - 1] = 0.0;
+    for (o, ((u, r), d)) in out[1..n - 1]
+        .iter_mut()
+        .zip(up.windows(3).zip(row.windows(3)).zip(down.windows(3)))
+    {
+        let gx = (u[2] + 2.0 * r[2] + d[2]) - (u[0] + 2.0 * r[0] + d[0]);
+        let gy = (d[0] + 2.0 * d[1] + d[2]) - (u[0] + 2.0 * u[1] + u[2]);
+        *o = (gx * gx + gy * gy) * (1.0 / 64.0);
+    }
+}
+
+/// Σ w·e, Σ w and Σ w·level over a row, in eight f32 lanes (so that the compiler vectorises
+/// the sums; a row of a few thousand pixels keeps f32's relative error near 10⁻⁶) added up in
+/// f64.
+fn weighted_sums(weight: &[f32], energy: &[f32], levels: &[f32]) -> [f64; 3] {
+    const LANES: usize = 8;
+    let (mut n, mut d, mut l) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
+    let chunks = weight
+        .chunks_exact(LANES)
+        .zip(energy.chunks_exact(LANES))
+        .zip(levels.chunks_exact(LANES));
+    for ((w, e), v) in chunks {
+        for k in 0..LANES {
+            n[k] += w[k] * e[k];
+            d[k] += w[k];
+            l[k] += w[k] * v[k];
+        }
+    }
+    let tail = weight.len() - weight.len() % LANES;
+    let mut out = [0.0f64; 3];
+    for k in 0..LANES {
+        out[0] += f64::from(n[k]);
+        out[1] += f64::from(d[k]);
+        out[2] += f64::from(l[k]);
+    }
+    for i in tail..weight.len() {
+        out[0] += f64::from(weight[i] * energy[i]);
+        out[1] += f64::from(weight[i]);
+        out[2] += f64::from(weight[i] * levels[i]);
+    }
+    out
 }
 
 /// Sobel gradient energy |∇I|² (÷ 8 per component) at every interior pixel (borders 0),
@@ -153,10 +187,13 @@ pub fn gradient_energy(image: &[f32], width: usize, height: usize) -> Vec<f32> {
         return g;
     }
     for y in 1..height - 1 {
-        for x in 1..width - 1 {
-            let (gx, gy) = sobel(image, width, x, y);
-            g[y * width + x] = gx * gx + gy * gy;
-        }
+        let at = y * width;
+        row_energy(
+            &image[at - width..at],
+            &image[at..at + width],
+            &image[at + width..at + 2 * width],
+            &mut g[at..at + width],
+        );
     }
     g
 }
@@ -204,12 +241,21 @@ pub fn noise_sigma(image: &[f32], width: usize, height: usize) -> f64 {
 /// saturation only when a series shows it at the same level ([`series_saturation`]). The
 /// level returned is the lower edge of that top bin.
 pub fn top_spike(image: &[f32]) -> Option<f32> {
+    spike_of(&histogram(image), image.len())
+}
+
+/// Counts of `values` (in [0, 1]) on 256 levels.
+fn histogram(values: &[f32]) -> [usize; 256] {
     let mut counts = [0usize; 256];
-    for &v in image {
-        if v.is_finite() {
-            counts[(v.clamp(0.0, 1.0) * 255.0).round() as usize] += 1;
-        }
+    for &v in values {
+        // NaN saturates to 0 in the cast.
+        counts[(v.clamp(0.0, 1.0) * 255.0 + 0.5) as usize] += 1;
     }
+    counts
+}
+
+/// [`top_spike`] of a histogram of `total` pixels.
+fn spike_of(counts: &[usize; 256], total: usize) -> Option<f32> {
     let top = counts.iter().rposition(|&c| c > 0)?;
     if top < SPIKE_NEIGHBOURS {
         return None;
@@ -217,16 +263,23 @@ pub fn top_spike(image: &[f32]) -> Option<f32> {
     let below =
         counts[top - SPIKE_NEIGHBOURS..top].iter().sum::<usize>() as f64 / SPIKE_NEIGHBOURS as f64;
     let spike = counts[top] as f64;
-    (spike >= SPIKE_MIN_FRACTION * image.len() as f64 && spike > SPIKE_RATIO * below)
+    (spike >= SPIKE_MIN_FRACTION * total as f64 && spike > SPIKE_RATIO * below)
         .then(|| (top as f32 - 0.5) / 255.0)
 }
 
 /// Spikes at or above this level (the top two of 256) are saturation on their own.
 pub const FULL_SCALE_SPIKE: f32 = 253.5 / 255.0;
 
-/// The saturation level of one image: a [`top_spike`] at full scale.
+/// The saturation level of one image: a [`top_spike`] at full scale. Only the top levels'
+/// counts matter, so only pixels within [`SPIKE_NEIGHBOURS`] levels of full scale are binned
+/// (one comparison per pixel: this runs on every image estimated).
 pub fn detect_saturation(image: &[f32]) -> Option<f32> {
-    top_spike(image).filter(|&level| level >= FULL_SCALE_SPIKE)
+    let floor = (254.5 - SPIKE_NEIGHBOURS as f32 - 1.0) / 255.0;
+    let top: Vec<f32> = image.iter().copied().filter(|&v| v >= floor).collect();
+    if top.is_empty() {
+        return None;
+    }
+    spike_of(&histogram(&top), image.len()).filter(|&level| level >= FULL_SCALE_SPIKE)
 }
 
 /// The saturation level of a series from the [`top_spike`] of some of its images: the most
@@ -240,23 +293,31 @@ pub fn series_saturation(spikes: &[Option<f32>]) -> Option<f32> {
     (count >= 5 && 2 * count > spikes.len()).then_some(level as f32 / 255.0)
 }
 
-/// Median of the sky pixels below `saturation` (all sky pixels when every one is saturated),
-/// `None` without any sky pixel.
-pub fn sky_intensity(image: &[f32], sky: &[bool], saturation: Option<f32>) -> Option<f64> {
+/// Sky pixels the median A∞ is taken over, at most (every k-th of them beyond): the median of
+/// 65 536 samples has a standard error of 1.2533 σ / √65 536 ≈ 0.005 σ, σ the sky pixels' spread.
+pub const SKY_MEDIAN_SAMPLES: usize = 65_536;
+
+/// Indices of at most [`SKY_MEDIAN_SAMPLES`] pixels of `sky`, evenly spread over them.
+fn sky_samples(sky: &[bool]) -> Vec<u32> {
+    let count = sky.iter().filter(|&&s| s).count();
+    let step = count.div_ceil(SKY_MEDIAN_SAMPLES).max(1);
+    (0..sky.len() as u32)
+        .filter(|&i| sky[i as usize])
+        .step_by(step)
+        .collect()
+}
+
+/// Median of the sky pixels `samples` (indices) below `saturation` (all of them when every one
+/// is saturated), `None` without any.
+pub fn sky_intensity(image: &[f32], samples: &[u32], saturation: Option<f32>) -> Option<f64> {
     let below = |p: f32| saturation.is_none_or(|s| p < s);
-    let mut v: Vec<f32> = image
+    let mut v: Vec<f32> = samples
         .iter()
-        .zip(sky)
-        .filter(|(&p, &s)| s && below(p))
-        .map(|(&p, _)| p)
+        .map(|&i| image[i as usize])
+        .filter(|&p| below(p))
         .collect();
     if v.is_empty() {
-        v = image
-            .iter()
-            .zip(sky)
-            .filter(|(_, &s)| s)
-            .map(|(&p, _)| p)
-            .collect();
+        v = samples.iter().map(|&i| image[i as usize]).collect();
     }
     if v.is_empty() {
         return None;
@@ -287,6 +348,11 @@ pub struct Weights {
     pub weight: Vec<f32>,
     /// Per pixel: in the sky region (where A∞ and the noise are measured).
     pub sky: Vec<bool>,
+    /// Per pixel: its 3 × 3 neighbourhood is all sky, off the border (where the noise is
+    /// measured); derived from `sky`.
+    sky_interior: Vec<bool>,
+    /// The sky pixels A∞'s median is taken over ([`SKY_MEDIAN_SAMPLES`]); derived from `sky`.
+    sky_samples: Vec<u32>,
     /// How saturated pixels are found.
     pub saturation: Saturation,
 }
@@ -338,6 +404,8 @@ impl Weights {
             width,
             height,
             weight,
+            sky_interior: interior(sky, width, height),
+            sky_samples: sky_samples(sky),
             sky: sky.to_vec(),
             saturation: Saturation::Detect,
         })
@@ -356,6 +424,8 @@ impl Weights {
         self.sky = (0..self.width * self.height)
             .map(|i| (x0..x1).contains(&(i % self.width)) && (y0..y1).contains(&(i / self.width)))
             .collect();
+        self.sky_interior = interior(&self.sky, self.width, self.height);
+        self.sky_samples = sky_samples(&self.sky);
         Ok(self)
     }
 
@@ -382,6 +452,40 @@ struct SkyNoise {
     textured: (usize, Option<[usize; 4]>),
 }
 
+/// Pixels whose 3 × 3 neighbourhood is all `mask`, off the image border.
+fn interior(mask: &[bool], width: usize, height: usize) -> Vec<bool> {
+    let mut out = vec![false; mask.len()];
+    for y in 1..height.saturating_sub(1) {
+        for x in 1..width.saturating_sub(1) {
+            out[y * width + x] =
+                (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| mask[yy * width + xx]));
+        }
+    }
+    out
+}
+
+/// Pixels with a pixel at or above `level` in their 3 × 3 neighbourhood (a separable maximum).
+fn near_saturated(image: &[f32], width: usize, height: usize, level: f32) -> Vec<bool> {
+    let at: Vec<bool> = image.iter().map(|&v| v >= level).collect();
+    let mut rows = vec![false; at.len()];
+    for y in 0..height {
+        let row = &at[y * width..(y + 1) * width];
+        for x in 0..width {
+            rows[y * width + x] = row[x.saturating_sub(1)..(x + 2).min(width)]
+                .iter()
+                .any(|&b| b);
+        }
+    }
+    let mut out = vec![false; at.len()];
+    for y in 0..height {
+        for x in 0..width {
+            out[y * width + x] =
+                (y.saturating_sub(1)..(y + 2).min(height)).any(|yy| rows[yy * width + x]);
+        }
+    }
+    out
+}
+
 /// Per-tile sums of the gradient energy of clean sky pixels.
 struct SkyTiles {
     columns: usize,
@@ -400,10 +504,21 @@ impl SkyTiles {
         }
     }
 
-    fn add(&mut self, x: usize, y: usize, energy: f32) {
-        let t = (y / NOISE_TILE) * self.columns + x / NOISE_TILE;
-        self.sum[t] += f64::from(energy);
-        self.count[t] += 1;
+    /// Adds the energies of row `y` where `mask` is 1 (0 elsewhere).
+    fn add_row(&mut self, y: usize, energy: &[f32], mask: &[f32]) {
+        let first = (y / NOISE_TILE) * self.columns;
+        for (t, (e, m)) in energy
+            .chunks(NOISE_TILE)
+            .zip(mask.chunks(NOISE_TILE))
+            .enumerate()
+        {
+            let count: f32 = m.iter().sum();
+            if count > 0.0 {
+                let sum: f32 = e.iter().zip(m).map(|(e, m)| e * m).sum();
+                self.sum[first + t] += f64::from(sum);
+                self.count[first + t] += count as usize;
+            }
+        }
     }
 
     /// The robust mean tile energy; `None` with fewer than [`MIN_SKY_TILES`] usable tiles.
@@ -472,38 +587,45 @@ pub fn descriptor(image: &[f32], weights: &Weights) -> Result<Descriptor, Contra
         Saturation::Detect => detect_saturation(image),
         Saturation::Level(level) => Some(level),
     };
-    let a_inf = sky_intensity(image, &weights.sky, saturation).unwrap_or(0.0);
+    let a_inf = sky_intensity(image, &weights.sky_samples, saturation).unwrap_or(0.0);
     if a_inf.is_nan() || a_inf <= 0.0 {
         return Err(ContrastError::NoSky(a_inf));
     }
-    let saturated = |i: usize| saturation.is_some_and(|s| image[i] >= s);
-    // Whether the 3 × 3 neighbourhood of (x, y) holds a pixel for which `test` holds.
-    let any_near = |x: usize, y: usize, test: &dyn Fn(usize) -> bool| {
-        (y - 1..=y + 1).any(|yy| (x - 1..=x + 1).any(|xx| test(yy * width + xx)))
-    };
+    let clipped = saturation.map(|level| near_saturated(image, width, height, level));
     let (mut num, mut den, mut level, mut dropped) = (0.0f64, 0.0f64, 0.0f64, 0usize);
     let mut tiles = SkyTiles::new(width, height);
+    let (mut energy, mut weight, mut sky) = (
+        vec![0.0f32; width],
+        vec![0.0f32; width],
+        vec![0.0f32; width],
+    );
     for y in 1..height - 1 {
-        for x in 1..width - 1 {
-            let i = y * width + x;
-            let w = weights.weight[i];
-            if w <= 0.0 && !weights.sky[i] {
-                continue;
-            }
-            let clipped = saturation.is_some() && any_near(x, y, &saturated);
-            if w > 0.0 {
-                if clipped {
-                    dropped += 1;
-                    continue;
+        let at = y * width..(y + 1) * width;
+        row_energy(
+            &image[at.start - width..at.start],
+            &image[at.clone()],
+            &image[at.end..at.end + width],
+            &mut energy,
+        );
+        weight.copy_from_slice(&weights.weight[at.clone()]);
+        for (s, &interior) in sky.iter_mut().zip(&weights.sky_interior[at.clone()]) {
+            *s = if interior { 1.0 } else { 0.0 };
+        }
+        if let Some(clipped) = &clipped {
+            for ((w, s), &c) in weight.iter_mut().zip(&mut sky).zip(&clipped[at.clone()]) {
+                if c {
+                    dropped += (*w > 0.0) as usize;
+                    *w = 0.0;
+                    *s = 0.0;
                 }
-                let (gx, gy) = sobel(image, width, x, y);
-                num += f64::from(w) * f64::from(gx * gx + gy * gy);
-                den += f64::from(w);
-                level += f64::from(w) * f64::from(image[i]);
-            } else if !clipped && !any_near(x, y, &|j| !weights.sky[j]) {
-                let (gx, gy) = sobel(image, width, x, y);
-                tiles.add(x, y, gx * gx + gy * gy);
             }
+        }
+        let [n, d, l] = weighted_sums(&weight, &energy, &image[at]);
+        num += n;
+        den += d;
+        level += l;
+        if sky.iter().any(|&s| s > 0.0) {
+            tiles.add_row(y, &energy, &sky);
         }
     }
     if den <= 0.0 {
