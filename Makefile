@@ -10,7 +10,7 @@ DEB_PACKAGES := libgdal-dev gdal-bin pkg-config gcc g++ libc6-dev make
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEMO_DIR ?= out/demo
 
-.PHONY: demo test deps lint fixtures peers bench-calib bench-scene bench-depth bench-lambertian table1
+.PHONY: demo test deps lint fixtures peers bench-calib bench-scene bench-depth bench-lambertian bench-estimate table1 validate
 
 # Installs the Debian packages of $(1) that are missing.
 define install_missing
@@ -96,6 +96,11 @@ bench-lambertian: deps
 	SITECAST_LAMBERTIAN_IMAGES=500 $(CARGO) bench --locked -p sitecast-visibility --bench lambertian
 	SITECAST_LAMBERTIAN_IMAGES=500 SITECAST_LAMBERTIAN_FORMAT=jpeg $(CARGO) bench --locked -p sitecast-visibility --bench lambertian
 
+# Visibility estimation's descriptor on 1920×1080 colour JPEGs against decoding the same images
+# alone in the same run (it should keep ≥ 90 % of decoding's rate).
+bench-estimate: deps
+	$(CARGO) bench --locked -p sitecast-visibility --bench estimate
+
 # The paper's Table 1 on a simulated series of the bundled site (4 clear days every 15 min and
 # 150 fog and haze images from 50 m to 20 km, 640×360): scene, depth, Lambertian map (eq. 26's
 # sinusoid, as the paper), then every model with labelled calibration (fit on V ≤ 1000 m, as
@@ -127,3 +132,15 @@ table1: deps
 	    | if [ "$$run" = labelled-exponential ]; then sed -n 1,3p; else sed -n 3p; fi; \
 	done; done; \
 	echo '| paper, "Our method" | 9.0 % | 10.5 % | 28.5 % | 55.8 % | 55.3 % |'
+
+# The validation matrix (issue 14; README "Validation matrix"): the whole visibility chain on the
+# bundled series as PNG and as JPEG q75/q85/q95, and on /work/shared/validation/site-b (labelled
+# and fog-free, and its Lambertian maps against the truth mask); the real highway camera when
+# SITECAST_HIGHWAY_DIR holds it. One Markdown table, also in $(VALIDATE_DIR)/validate.md and
+# validate.csv. Not part of `make test`. The scorer runs on Debian's python3 (numpy, PIL, GDAL).
+VALIDATE_DIR ?= out/validate
+VALIDATE_DEB_PACKAGES := python3-numpy python3-pil python3-gdal
+validate: deps
+	$(call install_missing,$(VALIDATE_DEB_PACKAGES))
+	$(CARGO) build --release --locked
+	scripts/validate --out $(VALIDATE_DIR) --bin $(SITECAST)
