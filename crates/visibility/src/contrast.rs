@@ -137,13 +137,16 @@ fn row_energy(up: &[f32], row: &[f32], down: &[f32], out: &mut [f32]) {
     let n = row.len();
     out[0] = 0.0;
     out[n - 1] = 0.0;
-    for (o, ((u, r), d)) in out[1..n - 1]
-        .iter_mut()
-        .zip(up.windows(3).zip(row.windows(3)).zip(down.windows(3)))
-    {
-        let gx = (u[2] + 2.0 * r[2] + d[2]) - (u[0] + 2.0 * r[0] + d[0]);
-        let gy = (d[0] + 2.0 * d[1] + d[2]) - (u[0] + 2.0 * u[1] + u[2]);
-        *o = (gx * gx + gy * gy) * (1.0 / 64.0);
+    // Shifted views of equal length, so that the loop has no bounds checks and vectorises.
+    let m = n - 2;
+    let (u0, u1, u2) = (&up[..m], &up[1..m + 1], &up[2..]);
+    let (r0, r2) = (&row[..m], &row[2..]);
+    let (d0, d1, d2) = (&down[..m], &down[1..m + 1], &down[2..]);
+    let out = &mut out[1..m + 1];
+    for k in 0..m {
+        let gx = (u2[k] + 2.0 * r2[k] + d2[k]) - (u0[k] + 2.0 * r0[k] + d0[k]);
+        let gy = (d0[k] + 2.0 * d1[k] + d2[k]) - (u0[k] + 2.0 * u1[k] + u2[k]);
+        out[k] = (gx * gx + gy * gy) * (1.0 / 64.0);
     }
 }
 
@@ -275,10 +278,11 @@ pub const FULL_SCALE_SPIKE: f32 = 253.5 / 255.0;
 /// (one comparison per pixel: this runs on every image estimated).
 pub fn detect_saturation(image: &[f32]) -> Option<f32> {
     let floor = (254.5 - SPIKE_NEIGHBOURS as f32 - 1.0) / 255.0;
-    let top: Vec<f32> = image.iter().copied().filter(|&v| v >= floor).collect();
-    if top.is_empty() {
+    // A counting pass first (it vectorises): most images have no pixel that bright.
+    if image.iter().filter(|&&v| v >= floor).count() == 0 {
         return None;
     }
+    let top: Vec<f32> = image.iter().copied().filter(|&v| v >= floor).collect();
     spike_of(&histogram(&top), image.len()).filter(|&level| level >= FULL_SCALE_SPIKE)
 }
 
