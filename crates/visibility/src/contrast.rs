@@ -353,8 +353,10 @@ pub struct Weights {
     /// Per pixel: in the sky region (where A∞ and the noise are measured).
     pub sky: Vec<bool>,
     /// Per pixel: its 3 × 3 neighbourhood is all sky, off the border (where the noise is
-    /// measured); derived from `sky`.
-    sky_interior: Vec<bool>,
+    /// measured), as 1 or 0; derived from `sky`.
+    sky_interior: Vec<f32>,
+    /// Per row: whether it has a weighted pixel, and a sky-interior pixel; derived.
+    active_rows: Vec<(bool, bool)>,
     /// The sky pixels A∞'s median is taken over ([`SKY_MEDIAN_SAMPLES`]); derived from `sky`.
     sky_samples: Vec<u32>,
     /// How saturated pixels are found.
@@ -409,10 +411,26 @@ impl Weights {
             height,
             weight,
             sky_interior: interior(sky, width, height),
+            active_rows: Vec::new(),
             sky_samples: sky_samples(sky),
             sky: sky.to_vec(),
             saturation: Saturation::Detect,
-        })
+        }
+        .with_active_rows())
+    }
+
+    /// The weights with their row flags computed.
+    fn with_active_rows(mut self) -> Weights {
+        self.active_rows = (0..self.height)
+            .map(|y| {
+                let at = y * self.width..(y + 1) * self.width;
+                (
+                    self.weight[at.clone()].iter().any(|&w| w > 0.0),
+                    self.sky_interior[at].iter().any(|&s| s > 0.0),
+                )
+            })
+            .collect();
+        self
     }
 
     /// Measures A∞ and the noise on the rectangle `[x0, y0, x1, y1)` (pixels) instead of the
@@ -430,7 +448,7 @@ impl Weights {
             .collect();
         self.sky_interior = interior(&self.sky, self.width, self.height);
         self.sky_samples = sky_samples(&self.sky);
-        Ok(self)
+        Ok(self.with_active_rows())
     }
 
     /// The same weights with saturation found by `saturation`.
@@ -456,13 +474,14 @@ struct SkyNoise {
     textured: (usize, Option<[usize; 4]>),
 }
 
-/// Pixels whose 3 × 3 neighbourhood is all `mask`, off the image border.
-fn interior(mask: &[bool], width: usize, height: usize) -> Vec<bool> {
-    let mut out = vec![false; mask.len()];
+/// 1 on pixels whose 3 × 3 neighbourhood is all `mask`, off the image border; 0 elsewhere.
+fn interior(mask: &[bool], width: usize, height: usize) -> Vec<f32> {
+    let mut out = vec![0.0; mask.len()];
     for y in 1..height.saturating_sub(1) {
         for x in 1..width.saturating_sub(1) {
-            out[y * width + x] =
-                (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| mask[yy * width + xx]));
+            if (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| mask[yy * width + xx])) {
+                out[y * width + x] = 1.0;
+            }
         }
     }
     out
@@ -604,6 +623,10 @@ pub fn descriptor(image: &[f32], weights: &Weights) -> Result<Descriptor, Contra
         vec![0.0f32; width],
     );
     for y in 1..height - 1 {
+        let (weighted, has_sky) = weights.active_rows[y];
+        if !(weighted || has_sky) {
+            continue;
+        }
         let at = y * width..(y + 1) * width;
         row_energy(
             &image[at.start - width..at.start],
@@ -611,25 +634,32 @@ pub fn descriptor(image: &[f32], weights: &Weights) -> Result<Descriptor, Contra
             &image[at.end..at.end + width],
             &mut energy,
         );
-        weight.copy_from_slice(&weights.weight[at.clone()]);
-        for (s, &interior) in sky.iter_mut().zip(&weights.sky_interior[at.clone()]) {
-            *s = if interior { 1.0 } else { 0.0 };
-        }
-        if let Some(clipped) = &clipped {
-            for ((w, s), &c) in weight.iter_mut().zip(&mut sky).zip(&clipped[at.clone()]) {
-                if c {
-                    dropped += (*w > 0.0) as usize;
-                    *w = 0.0;
-                    *s = 0.0;
+        let (row_weight, row_sky) = match &clipped {
+            None => (
+                &weights.weight[at.clone()],
+                &weights.sky_interior[at.clone()],
+            ),
+            Some(clipped) => {
+                weight.copy_from_slice(&weights.weight[at.clone()]);
+                sky.copy_from_slice(&weights.sky_interior[at.clone()]);
+                for ((w, s), &c) in weight.iter_mut().zip(&mut sky).zip(&clipped[at.clone()]) {
+                    if c {
+                        dropped += (*w > 0.0) as usize;
+                        *w = 0.0;
+                        *s = 0.0;
+                    }
                 }
+                (&weight[..], &sky[..])
             }
+        };
+        if weighted {
+            let [n, d, l] = weighted_sums(row_weight, &energy, &image[at]);
+            num += n;
+            den += d;
+            level += l;
         }
-        let [n, d, l] = weighted_sums(&weight, &energy, &image[at]);
-        num += n;
-        den += d;
-        level += l;
-        if sky.iter().any(|&s| s > 0.0) {
-            tiles.add_row(y, &energy, &sky);
+        if has_sky {
+            tiles.add_row(y, &energy, row_sky);
         }
     }
     if den <= 0.0 {
