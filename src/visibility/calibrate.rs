@@ -134,15 +134,14 @@ fn parse_region(s: &str) -> Result<[usize; 4], String> {
 }
 
 /// The camera's weights: depth folder, Lambertian map, threshold, where A∞ is measured, and
-/// the saturation level (fraction of full scale before `gamma`; detected per image, at full
-/// scale only, without one).
+/// the saturation level (an encoded grey level, fraction of full scale, whatever the gamma;
+/// detected per image, at full scale only, without one).
 pub fn load_weights(
     depth_dir: &Path,
     lambertian: &Path,
     threshold: f32,
     sky_region: Option<[usize; 4]>,
     saturation: Option<f32>,
-    gamma: f32,
 ) -> Result<(DepthInputs, Weights), Failure> {
     let depth = DepthInputs::read(depth_dir).map_err(Failure::bad_input)?;
     let r = read_lambertian(lambertian, depth.width, depth.height).map_err(Failure::bad_input)?;
@@ -170,14 +169,14 @@ pub fn load_weights(
         })?,
         None => weights,
     };
-    Ok((depth, with_saturation(weights, saturation, gamma)))
+    Ok((depth, with_saturation(weights, saturation)))
 }
 
-/// The weights with a saturation level (a fraction of full scale as the images store it,
-/// compared after the images are raised to `gamma`), or per-image detection without one.
-fn with_saturation(weights: Weights, saturation: Option<f32>, gamma: f32) -> Weights {
+/// The weights with a saturation level (a fraction of full scale as the images store it),
+/// or per-image detection without one.
+fn with_saturation(weights: Weights, saturation: Option<f32>) -> Weights {
     match saturation {
-        Some(level) => weights.with_saturation(Saturation::Level(level.powf(gamma))),
+        Some(level) => weights.with_saturation(Saturation::Level(level)),
         None => weights,
     }
 }
@@ -210,9 +209,9 @@ fn pixel_masses(
     gamma: f32,
     ui: &Ui,
 ) -> Vec<f64> {
-    let n = weights.weight.len();
+    let n = weights.weight().len();
     let (ea, aa) = fold_pixel_energies(sources, depth, weights, gamma, ui);
-    let w = |i: usize| f64::from(weights.weight[i]);
+    let w = |i: usize| f64::from(weights.weight()[i]);
     let determined: Vec<usize> = (0..n).filter(|&i| w(i) > 0.0 && aa[i] >= 1.0).collect();
     let fitted = |i: usize| ea[i] / aa[i];
     let mean_prior = || {
@@ -262,7 +261,7 @@ fn fold_pixel_energies(
     gamma: f32,
     ui: &Ui,
 ) -> (Vec<f64>, Vec<f64>) {
-    let n = weights.weight.len();
+    let n = weights.weight().len();
     let (mut ea, mut aa) = (vec![0.0f64; n], vec![0.0f64; n]);
     let bar = ui.bar(sources.len() as u64, "per-pixel contrasts");
     for chunk in sources.chunks(4 * rayon::current_num_threads()) {
@@ -284,7 +283,7 @@ fn fold_pixel_energies(
             };
             let floor2 = d.noise_floor * d.noise_floor;
             for i in 0..n {
-                if weights.weight[i] > 0.0 {
+                if weights.weight()[i] > 0.0 {
                     let a = (-2.0 * KOSCHMIEDER * f64::from(depth.range[i]) / v).exp();
                     ea[i] += (f64::from(g[i]) - floor2) * a;
                     aa[i] += a * a;
@@ -352,7 +351,6 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         args.lambertian_threshold,
         args.sky_region,
         args.saturation,
-        args.gamma,
     )?;
     if (
         camera.model.width() as usize,
@@ -384,7 +382,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         }
         level
     });
-    let weights = with_saturation(weights, saturation, args.gamma);
+    let weights = with_saturation(weights, saturation);
     let is_clear = |r: &SeriesRow| match r.clear_sky {
         Some(c) => c,
         None => r
@@ -515,7 +513,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         fit_max_visibility_m: args.fit_max_visibility,
         clear_visibility_m: needs_clear.then_some(clear_visibility),
         image_size: [depth.width, depth.height],
-        weighted_pixels: weights.weight.iter().filter(|&&w| w > 0.0).count(),
+        weighted_pixels: weights.weight().iter().filter(|&&w| w > 0.0).count(),
         inputs: ModelInputs {
             depth: absolute(&args.depth),
             lambertian: absolute(&args.lambertian),

@@ -57,7 +57,6 @@ pub fn run(args: EstimateArgs, ui: &Ui) -> Result<(), Failure> {
         inputs.lambertian_threshold,
         inputs.sky_region,
         inputs.saturation,
-        inputs.gamma,
     )?;
     let series = read_series(&args.index, &args.images)?;
     let model = &model_file.calibration.model;

@@ -1,7 +1,8 @@
 //! The contrast descriptor of 1920 × 1080 colour JPEGs (quality 90, what cameras deliver) as
 //! `sitecast visibility estimate` measures it: images per second of decoding plus the
-//! descriptor ([`measure`]), against decoding alone ([`read_luminance`], the same reader) with
-//! the same parallelism, in the same run. Estimation should be limited by decoding (issue 14:
+//! descriptor ([`measure`]), against decoding alone ([`read_luminance_levels`], the reader
+//! `measure` uses, into 8-bit levels and nothing more) with the same parallelism, in the same
+//! run. Estimation should be limited by decoding (issue 14:
 //! at least 90 % of its rate). The inversion of the model per image costs microseconds and is
 //! not timed.
 //!
@@ -10,15 +11,15 @@
 //! pass over them is timed `SITECAST_ESTIMATE_REPEATS` times (default 5), alternating decoding
 //! and estimation, and the median ratio is printed. Criterion then times both over 8 images.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use image::codecs::jpeg::JpegEncoder;
 use rayon::prelude::*;
-use sitecast_visibility::contrast::{descriptor, detect_saturation, Weights};
+use sitecast_visibility::contrast::{descriptor, detect_saturation, Image, Weights};
 use sitecast_visibility::measure::measure;
-use sitecast_visibility::series::read_luminance;
+use sitecast_visibility::series::{read_luminance_levels, LuminanceLevels};
 
 const W: usize = 1920;
 const H: usize = 1080;
@@ -83,17 +84,12 @@ fn weights() -> Weights {
     Weights::new(W, H, &lambertian, &range, &sky, 0.0).unwrap()
 }
 
+fn decode(path: &Path) -> LuminanceLevels {
+    read_luminance_levels(path, Some((W as u32, H as u32)), Vec::new()).unwrap()
+}
+
 fn decode_all(paths: &[PathBuf]) -> f64 {
-    paths
-        .par_iter()
-        .map(|p| {
-            f64::from(
-                read_luminance(p, Some((W as u32, H as u32)))
-                    .unwrap()
-                    .values[0],
-            )
-        })
-        .sum()
+    paths.par_iter().map(|p| decode(p).unit()).sum()
 }
 
 fn estimate_all(paths: &[PathBuf], weights: &Weights) -> f64 {
@@ -135,9 +131,8 @@ fn bench(c: &mut Criterion) {
         ratios.len()
     );
     // The descriptor alone on one decoded image, one thread: what it adds to decoding.
-    let image = read_luminance(&paths[0], Some((W as u32, H as u32)))
-        .unwrap()
-        .values;
+    let levels = decode(&paths[0]);
+    let image = Image::levels(&levels, 1.0);
     let time = |f: &dyn Fn() -> f64| {
         let t = Instant::now();
         for _ in 0..20 {
@@ -145,7 +140,7 @@ fn bench(c: &mut Criterion) {
         }
         t.elapsed().as_secs_f64() / 20.0 * 1e3
     };
-    let decode_ms = time(&|| f64::from(read_luminance(&paths[0], None).unwrap().values[0]));
+    let decode_ms = time(&|| decode(&paths[0]).unit());
     let descriptor_ms = time(&|| descriptor(&image, &weights).unwrap().m);
     let saturation_ms = time(&|| f64::from(detect_saturation(&image).unwrap_or(0.0)));
     println!(

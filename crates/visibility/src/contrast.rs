@@ -36,11 +36,15 @@
 //! images — a clip level stays put while a bright, flat fog sky moves with the exposure), or
 //! detected per image at full scale only ([`Saturation::Detect`]).
 
+use crate::series::LuminanceLevels;
+
+mod lanes;
+
 /// E|∇n|² per unit noise variance for white noise (Sobel ÷ 8, both components).
 pub const NOISE_ENERGY_PER_VARIANCE: f64 = 0.375;
 
 /// Side of the sky tiles the noise energy is measured on, pixels.
-pub const NOISE_TILE: usize = 16;
+pub const NOISE_TILE: usize = lanes::TILE;
 
 /// A tile is used when at least this many of its pixels are clean sky interior.
 const MIN_TILE_PIXELS: usize = NOISE_TILE * NOISE_TILE / 4;
@@ -58,6 +62,157 @@ const SPIKE_MIN_FRACTION: f64 = 5e-4;
 /// … and this many times the mean count of the [`SPIKE_NEIGHBOURS`] levels below it.
 const SPIKE_RATIO: f64 = 4.0;
 const SPIKE_NEIGHBOURS: usize = 5;
+
+/// An image as the descriptor reads it: its grey levels as decoded and the camera's gamma
+/// (linear intensity = (level ÷ full scale)^γ: γ = 1 for a linear camera, as eq. 4 assumes;
+/// about 2.2 for sRGB-like encoding). Rows are converted to f32 one at a time, in *row units*:
+/// one unit per level of full scale, so that 8-bit levels (γ = 1) stay exact integers and so
+/// do their Sobel sums and energies (below 2²⁴), and no f32 copy of the image is made (it
+/// would cost more memory traffic than the descriptor's arithmetic). Results are reported as
+/// fractions of full scale, whatever the row units.
+pub struct Image<'a> {
+    pixels: Pixels<'a>,
+    gamma: f32,
+    /// The row value of each 8-bit level (8-bit images only).
+    eight: [f32; 256],
+}
+
+enum Pixels<'a> {
+    Eight(&'a [u8]),
+    /// 16-bit levels and the value of level 65535 ([`LuminanceImage16::full_scale`]).
+    Sixteen(&'a [u16], f32),
+    /// Linear intensities, fractions of full scale.
+    Linear(&'a [f32]),
+}
+
+/// (fraction)^γ, the fraction itself for γ = 1 (no rounding).
+fn linearise(fraction: f32, gamma: f32) -> f32 {
+    if gamma == 1.0 {
+        fraction
+    } else {
+        fraction.powf(gamma)
+    }
+}
+
+impl<'a> Image<'a> {
+    /// Linear intensities, fractions of full scale, row-major.
+    pub fn linear(values: &'a [f32]) -> Image<'a> {
+        Image {
+            pixels: Pixels::Linear(values),
+            gamma: 1.0,
+            eight: [0.0; 256],
+        }
+    }
+
+    /// Decoded grey levels ([`crate::series::read_luminance_levels`]), linearised with `gamma`.
+    pub fn levels(levels: &'a LuminanceLevels, gamma: f32) -> Image<'a> {
+        let pixels = match levels {
+            LuminanceLevels::Eight { values, .. } => Pixels::Eight(values),
+            LuminanceLevels::Sixteen(image) => Pixels::Sixteen(&image.values, image.full_scale),
+        };
+        Image {
+            pixels,
+            gamma,
+            // Exactly the level for γ = 1, as `read` converts it.
+            eight: std::array::from_fn(|v| {
+                if gamma == 1.0 {
+                    v as f32
+                } else {
+                    255.0 * (v as f32 / 255.0).powf(gamma)
+                }
+            }),
+        }
+    }
+
+    /// Pixels.
+    pub fn len(&self) -> usize {
+        match self.pixels {
+            Pixels::Eight(v) => v.len(),
+            Pixels::Sixteen(v, _) => v.len(),
+            Pixels::Linear(v) => v.len(),
+        }
+    }
+
+    /// Whether the image has no pixel.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Row units per full scale: 255 for 8-bit levels, 65535 for 16-bit ones, 1 for linear
+    /// values.
+    pub(crate) fn full_scale(&self) -> f32 {
+        match self.pixels {
+            Pixels::Eight(_) => 255.0,
+            Pixels::Sixteen(..) => 65535.0,
+            Pixels::Linear(_) => 1.0,
+        }
+    }
+
+    /// The row value of an encoded grey level given as a fraction of full scale.
+    fn value_of(&self, fraction: f32) -> f32 {
+        self.full_scale() * linearise(fraction, self.gamma)
+    }
+
+    /// The row value at and above which pixels are saturated, for a saturation `level` (an
+    /// encoded grey level, a fraction of full scale): a quarter of an 8-bit level below it, so
+    /// that a level set as a whole 8-bit level (`--saturation 235`) holds that level whatever
+    /// the rounding of 235 / 255.
+    fn saturation_limit(&self, level: f32) -> f32 {
+        self.value_of((level - 0.25 / 255.0).max(0.0))
+    }
+
+    /// The encoded grey level of pixel `i`, a fraction of full scale (what saturation is
+    /// judged on: a sensor clips its code values, whatever the gamma).
+    fn encoded(&self, i: usize) -> f32 {
+        match self.pixels {
+            Pixels::Eight(v) => f32::from(v[i]) / 255.0,
+            Pixels::Sixteen(v, full) => f32::from(v[i]) / 65535.0 * full,
+            Pixels::Linear(v) => v[i],
+        }
+    }
+
+    /// Pixel `i` in row units.
+    fn value(&self, i: usize) -> f32 {
+        match self.pixels {
+            Pixels::Eight(v) => self.eight[usize::from(v[i])],
+            Pixels::Sixteen(..) => self.value_of(self.encoded(i)),
+            Pixels::Linear(v) => v[i],
+        }
+    }
+
+    /// Pixels `start..start + out.len()` in row units (one pass the compiler vectorises for
+    /// 8-bit levels and γ = 1, the cameras' case).
+    #[inline(always)]
+    fn read(&self, start: usize, out: &mut [f32]) {
+        let range = start..start + out.len();
+        match self.pixels {
+            Pixels::Eight(v) if self.gamma == 1.0 => {
+                for (o, &level) in out.iter_mut().zip(&v[range]) {
+                    *o = f32::from(level);
+                }
+            }
+            Pixels::Eight(v) => {
+                for (o, &level) in out.iter_mut().zip(&v[range]) {
+                    *o = self.eight[usize::from(level)];
+                }
+            }
+            Pixels::Sixteen(..) => {
+                for (o, i) in out.iter_mut().zip(range) {
+                    *o = self.value(i);
+                }
+            }
+            Pixels::Linear(v) => out.copy_from_slice(&v[range]),
+        }
+    }
+
+    /// The whole image in row units, for the whole-image computations (the pixel-wise
+    /// gradients, Immerkær's fallback noise).
+    pub(crate) fn to_vec(&self) -> Vec<f32> {
+        let mut out = vec![0.0; self.len()];
+        self.read(0, &mut out);
+        out
+    }
+}
 
 /// How the noise energy of an image was measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -131,57 +286,6 @@ pub enum ContrastError {
     AllSaturated(usize),
 }
 
-/// The Sobel gradient energy (÷ 8 per component) of a row from the rows above and below it,
-/// into `out` (0 at the row's two ends).
-fn row_energy(up: &[f32], row: &[f32], down: &[f32], out: &mut [f32]) {
-    let n = row.len();
-    out[0] = 0.0;
-    out[n - 1] = 0.0;
-    // Shifted views of equal length, so that the loop has no bounds checks and vectorises.
-    let m = n - 2;
-    let (u0, u1, u2) = (&up[..m], &up[1..m + 1], &up[2..]);
-    let (r0, r2) = (&row[..m], &row[2..]);
-    let (d0, d1, d2) = (&down[..m], &down[1..m + 1], &down[2..]);
-    let out = &mut out[1..m + 1];
-    for k in 0..m {
-        let gx = (u2[k] + 2.0 * r2[k] + d2[k]) - (u0[k] + 2.0 * r0[k] + d0[k]);
-        let gy = (d0[k] + 2.0 * d1[k] + d2[k]) - (u0[k] + 2.0 * u1[k] + u2[k]);
-        out[k] = (gx * gx + gy * gy) * (1.0 / 64.0);
-    }
-}
-
-/// Σ w·e, Σ w and Σ w·level over a row, in eight f32 lanes (so that the compiler vectorises
-/// the sums; a row of a few thousand pixels keeps f32's relative error near 10⁻⁶) added up in
-/// f64.
-fn weighted_sums(weight: &[f32], energy: &[f32], levels: &[f32]) -> [f64; 3] {
-    const LANES: usize = 8;
-    let (mut n, mut d, mut l) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
-    let chunks = weight
-        .chunks_exact(LANES)
-        .zip(energy.chunks_exact(LANES))
-        .zip(levels.chunks_exact(LANES));
-    for ((w, e), v) in chunks {
-        for k in 0..LANES {
-            n[k] += w[k] * e[k];
-            d[k] += w[k];
-            l[k] += w[k] * v[k];
-        }
-    }
-    let tail = weight.len() - weight.len() % LANES;
-    let mut out = [0.0f64; 3];
-    for k in 0..LANES {
-        out[0] += f64::from(n[k]);
-        out[1] += f64::from(d[k]);
-        out[2] += f64::from(l[k]);
-    }
-    for i in tail..weight.len() {
-        out[0] += f64::from(weight[i] * energy[i]);
-        out[1] += f64::from(weight[i]);
-        out[2] += f64::from(weight[i] * levels[i]);
-    }
-    out
-}
-
 /// Sobel gradient energy |∇I|² (÷ 8 per component) at every interior pixel (borders 0),
 /// row-major, in squared grey levels per pixel.
 pub fn gradient_energy(image: &[f32], width: usize, height: usize) -> Vec<f32> {
@@ -191,7 +295,7 @@ pub fn gradient_energy(image: &[f32], width: usize, height: usize) -> Vec<f32> {
     }
     for y in 1..height - 1 {
         let at = y * width;
-        row_energy(
+        lanes::row_energy(
             &image[at - width..at],
             &image[at..at + width],
             &image[at + width..at + 2 * width],
@@ -273,17 +377,33 @@ fn spike_of(counts: &[usize; 256], total: usize) -> Option<f32> {
 /// Spikes at or above this level (the top two of 256) are saturation on their own.
 pub const FULL_SCALE_SPIKE: f32 = 253.5 / 255.0;
 
-/// The saturation level of one image: a [`top_spike`] at full scale. Only the top levels'
-/// counts matter, so only pixels within [`SPIKE_NEIGHBOURS`] levels of full scale are binned
-/// (one comparison per pixel: this runs on every image estimated).
-pub fn detect_saturation(image: &[f32]) -> Option<f32> {
+/// The saturation level of one image: a [`top_spike`] of its encoded levels at full scale.
+/// Only the top levels' counts matter, so only pixels within [`SPIKE_NEIGHBOURS`] levels of
+/// full scale are binned (one comparison per pixel: this runs on every image estimated).
+pub fn detect_saturation(image: &Image<'_>) -> Option<f32> {
     let floor = (254.5 - SPIKE_NEIGHBOURS as f32 - 1.0) / 255.0;
-    // A counting pass first (it vectorises): most images have no pixel that bright.
-    if image.iter().filter(|&&v| v >= floor).count() == 0 {
-        return None;
+    let mut counts = [0usize; 256];
+    match image.pixels {
+        Pixels::Eight(values) => {
+            // The same floor in levels; the brightest level first (a maximum over bytes, 32
+            // to an instruction): most images have no pixel that bright.
+            let floor = (floor * 255.0).ceil() as u8;
+            if values.iter().fold(0u8, |a, &v| a.max(v)) < floor {
+                return None;
+            }
+            for &v in values.iter().filter(|&&v| v >= floor) {
+                counts[usize::from(v)] += 1;
+            }
+        }
+        _ => {
+            let top: Vec<f32> = (0..image.len())
+                .map(|i| image.encoded(i))
+                .filter(|&v| v >= floor)
+                .collect();
+            counts = histogram(&top);
+        }
     }
-    let top: Vec<f32> = image.iter().copied().filter(|&v| v >= floor).collect();
-    spike_of(&histogram(&top), image.len()).filter(|&level| level >= FULL_SCALE_SPIKE)
+    spike_of(&counts, image.len()).filter(|&level| level >= FULL_SCALE_SPIKE)
 }
 
 /// The saturation level of a series from the [`top_spike`] of some of its images: the most
@@ -311,20 +431,57 @@ fn sky_samples(sky: &[bool]) -> Vec<u32> {
         .collect()
 }
 
-/// Median of the sky pixels `samples` (indices) below `saturation` (all of them when every one
-/// is saturated), `None` without any.
-pub fn sky_intensity(image: &[f32], samples: &[u32], saturation: Option<f32>) -> Option<f64> {
-    let below = |p: f32| saturation.is_none_or(|s| p < s);
+/// Median of the sky pixels `samples` (indices) whose encoded level is below `saturation`
+/// (all of them when every one is saturated), in row units; `None` without any.
+fn sky_intensity(image: &Image<'_>, samples: &[u32], saturation: Option<f32>) -> Option<f64> {
+    if samples.is_empty() {
+        return None;
+    }
+    if let Pixels::Eight(values) = image.pixels {
+        // Levels are counted: the median of the counts is the median of the values (the
+        // mapping from level to value is monotonic), without sorting.
+        // Four histograms in turn: a flat sky repeats one level, and a single histogram would
+        // wait on each increment of the same count.
+        let mut four = [[0usize; 256]; 4];
+        for quad in lanes::arrays::<_, 4>(samples) {
+            for (counts, &i) in four.iter_mut().zip(quad) {
+                counts[usize::from(values[i as usize])] += 1;
+            }
+        }
+        for &i in &samples[samples.len() - samples.len() % 4..] {
+            four[0][usize::from(values[i as usize])] += 1;
+        }
+        let counts: [usize; 256] = std::array::from_fn(|v| four.iter().map(|c| c[v]).sum());
+        // Levels below the saturation limit: the first `clip` ones.
+        let clip = saturation.map_or(256, |level| {
+            let limit = image.saturation_limit(level);
+            image.eight.iter().take_while(|&&v| v < limit).count()
+        });
+        let below: usize = counts[..clip].iter().sum();
+        let (counted, total) = if below > 0 {
+            (&counts[..clip], below)
+        } else {
+            (&counts[..], samples.len())
+        };
+        // The value of rank total / 2 (from 0) in sorted order, as `select_nth` would give.
+        let mut seen = 0;
+        return counted
+            .iter()
+            .position(|&c| {
+                seen += c;
+                seen > total / 2
+            })
+            .map(|level| f64::from(image.eight[level]));
+    }
+    let limit = saturation.map(|level| image.saturation_limit(level));
+    let below = |p: f32| limit.is_none_or(|l| p < l);
     let mut v: Vec<f32> = samples
         .iter()
-        .map(|&i| image[i as usize])
+        .map(|&i| image.value(i as usize))
         .filter(|&p| below(p))
         .collect();
     if v.is_empty() {
-        v = samples.iter().map(|&i| image[i as usize]).collect();
-    }
-    if v.is_empty() {
-        return None;
+        v = samples.iter().map(|&i| image.value(i as usize)).collect();
     }
     let mid = v.len() / 2;
     v.select_nth_unstable_by(mid, f32::total_cmp);
@@ -348,15 +505,21 @@ pub struct Weights {
     pub width: usize,
     /// Image height, pixels.
     pub height: usize,
-    /// Per pixel: its weight in [0, 1] (0 = not counted).
-    pub weight: Vec<f32>,
+    /// Per pixel: its weight in [0, 1] (0 = not counted), a whole number of 1 / 65535.
+    weight: Vec<f32>,
+    /// The same weights as those whole numbers: what the descriptor reads, a quarter of the
+    /// memory traffic (weights are read for every image, and the f32 ones had made the
+    /// descriptor wait on memory).
+    packed_weight: Vec<u16>,
     /// Per pixel: in the sky region (where A∞ and the noise are measured).
     pub sky: Vec<bool>,
     /// Per pixel: its 3 × 3 neighbourhood is all sky, off the border (where the noise is
     /// measured), as 1 or 0; derived from `sky`.
-    sky_interior: Vec<f32>,
+    sky_interior: Vec<u8>,
     /// Per row: whether it has a weighted pixel, and a sky-interior pixel; derived.
     active_rows: Vec<(bool, bool)>,
+    /// Per row: the sum of its `packed_weight`s; derived.
+    row_totals: Vec<u64>,
     /// The sky pixels A∞'s median is taken over ([`SKY_MEDIAN_SAMPLES`]); derived from `sky`.
     sky_samples: Vec<u32>,
     /// How saturated pixels are found.
@@ -368,7 +531,8 @@ impl Weights {
     /// NaN, counts 0; above, r clamped to 1), kept only where the depth map has a surface
     /// (`range` finite) and no sky pixel is among the 3 × 3 neighbours (a skyline gradient is
     /// sky against ground, not a Lambertian contrast), and off the image border (no Sobel
-    /// gradient there). Saturation is detected per image.
+    /// gradient there). Weights are rounded to whole numbers of 1 / 65535 (far below any
+    /// Lambertian confidence's own uncertainty). Saturation is detected per image.
     pub fn new(
         width: usize,
         height: usize,
@@ -385,7 +549,7 @@ impl Weights {
                 sky: sky.len(),
             });
         }
-        let mut weight = vec![0.0f32; n];
+        let mut packed_weight = vec![0u16; n];
         for y in 1..height.saturating_sub(1) {
             for x in 1..width.saturating_sub(1) {
                 let i = y * width + x;
@@ -396,11 +560,11 @@ impl Weights {
                 let near_sky =
                     (y - 1..=y + 1).any(|yy| (x - 1..=x + 1).any(|xx| sky[yy * width + xx]));
                 if !near_sky {
-                    weight[i] = r.min(1.0);
+                    packed_weight[i] = (r.min(1.0) * WEIGHT_SCALE).round() as u16;
                 }
             }
         }
-        if !weight.iter().any(|&w| w > 0.0) {
+        if !packed_weight.iter().any(|&w| w > 0) {
             return Err(ContrastError::NoWeight);
         }
         if !sky.iter().any(|&s| s) {
@@ -409,9 +573,11 @@ impl Weights {
         Ok(Weights {
             width,
             height,
-            weight,
+            weight: packed_weight.iter().map(|&k| unpack_weight(k)).collect(),
+            packed_weight,
             sky_interior: interior(sky, width, height),
             active_rows: Vec::new(),
+            row_totals: Vec::new(),
             sky_samples: sky_samples(sky),
             sky: sky.to_vec(),
             saturation: Saturation::Detect,
@@ -419,14 +585,19 @@ impl Weights {
         .with_active_rows())
     }
 
-    /// The weights with their row flags computed.
+    /// The weights with their row flags and totals computed.
     fn with_active_rows(mut self) -> Weights {
+        self.row_totals = self
+            .packed_weight
+            .chunks(self.width)
+            .map(|row| row.iter().map(|&k| u64::from(k)).sum())
+            .collect();
         self.active_rows = (0..self.height)
             .map(|y| {
                 let at = y * self.width..(y + 1) * self.width;
                 (
-                    self.weight[at.clone()].iter().any(|&w| w > 0.0),
-                    self.sky_interior[at].iter().any(|&s| s > 0.0),
+                    self.packed_weight[at.clone()].iter().any(|&w| w > 0),
+                    self.sky_interior[at].iter().any(|&s| s > 0),
                 )
             })
             .collect();
@@ -456,10 +627,23 @@ impl Weights {
         Weights { saturation, ..self }
     }
 
+    /// Per pixel: its weight in [0, 1] (0 = not counted), row-major.
+    pub fn weight(&self) -> &[f32] {
+        &self.weight
+    }
+
     /// Σ wᵢ.
     pub fn total(&self) -> f64 {
         self.weight.iter().map(|&w| f64::from(w)).sum()
     }
+}
+
+/// Weights are stored as whole numbers of 1 / `WEIGHT_SCALE`.
+const WEIGHT_SCALE: f32 = 65535.0;
+
+/// A stored weight's value.
+fn unpack_weight(k: u16) -> f32 {
+    f32::from(k) / WEIGHT_SCALE
 }
 
 /// The noise energy measured on sky tiles.
@@ -475,38 +659,34 @@ struct SkyNoise {
 }
 
 /// 1 on pixels whose 3 × 3 neighbourhood is all `mask`, off the image border; 0 elsewhere.
-fn interior(mask: &[bool], width: usize, height: usize) -> Vec<f32> {
-    let mut out = vec![0.0; mask.len()];
+fn interior(mask: &[bool], width: usize, height: usize) -> Vec<u8> {
+    let mut out = vec![0; mask.len()];
     for y in 1..height.saturating_sub(1) {
         for x in 1..width.saturating_sub(1) {
             if (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| mask[yy * width + xx])) {
-                out[y * width + x] = 1.0;
+                out[y * width + x] = 1;
             }
         }
     }
     out
 }
 
-/// Pixels with a pixel at or above `level` in their 3 × 3 neighbourhood (a separable maximum).
-fn near_saturated(image: &[f32], width: usize, height: usize, level: f32) -> Vec<bool> {
-    let at: Vec<bool> = image.iter().map(|&v| v >= level).collect();
-    let mut rows = vec![false; at.len()];
-    for y in 0..height {
-        let row = &at[y * width..(y + 1) * width];
-        for x in 0..width {
-            rows[y * width + x] = row[x.saturating_sub(1)..(x + 2).min(width)]
-                .iter()
-                .any(|&b| b);
-        }
+/// Marks in `out` the pixels of the middle row with a pixel at or above `limit` in their
+/// 3 × 3 neighbourhood (rows `up`, `row`, `down`); whether there is any.
+#[inline(always)]
+fn near_limit(up: &[f32], row: &[f32], down: &[f32], limit: f32, out: &mut [bool]) -> bool {
+    let n = row.len();
+    let column = |x: usize| up[x] >= limit || row[x] >= limit || down[x] >= limit;
+    let mut any = false;
+    let mut previous = false;
+    let mut here = column(0);
+    for (x, out) in out.iter_mut().enumerate().take(n) {
+        let next = x + 1 < n && column(x + 1);
+        *out = previous || here || next;
+        any |= *out;
+        (previous, here) = (here, next);
     }
-    let mut out = vec![false; at.len()];
-    for y in 0..height {
-        for x in 0..width {
-            out[y * width + x] =
-                (y.saturating_sub(1)..(y + 2).min(height)).any(|yy| rows[yy * width + x]);
-        }
-    }
-    out
+    any
 }
 
 /// Per-tile sums of the gradient energy of clean sky pixels.
@@ -527,20 +707,27 @@ impl SkyTiles {
         }
     }
 
-    /// Adds the energies of row `y` where `mask` is 1 (0 elsewhere).
-    fn add_row(&mut self, y: usize, energy: &[f32], mask: &[f32]) {
+    /// Adds the energies of row `y` where `mask` is 1 (0 elsewhere), a tile's segment at a
+    /// time ([`lanes::tile_sums`]).
+    #[inline(always)]
+    fn add_row<const AVX: bool>(&mut self, y: usize, energy: &[f32], mask: &[f32]) {
         let first = (y / NOISE_TILE) * self.columns;
-        for (t, (e, m)) in energy
-            .chunks(NOISE_TILE)
-            .zip(mask.chunks(NOISE_TILE))
-            .enumerate()
-        {
-            let count: f32 = m.iter().sum();
+        let whole = energy.len() - energy.len() % NOISE_TILE;
+        let e16 = lanes::arrays::<_, NOISE_TILE>(energy);
+        let m16 = lanes::arrays::<_, NOISE_TILE>(mask);
+        let (e_tail, m_tail) = (&energy[whole..], &mask[whole..]);
+        let mut add = |t: usize, (sum, count): (f32, f32)| {
             if count > 0.0 {
-                let sum: f32 = e.iter().zip(m).map(|(e, m)| e * m).sum();
                 self.sum[first + t] += f64::from(sum);
                 self.count[first + t] += count as usize;
             }
+        };
+        for (t, (e, m)) in e16.zip(m16).enumerate() {
+            add(t, lanes::tile_sums::<AVX>(e, m));
+        }
+        if !e_tail.is_empty() {
+            let sum = e_tail.iter().zip(m_tail).map(|(e, m)| e * m).sum();
+            add(whole / NOISE_TILE, (sum, m_tail.iter().sum()));
         }
     }
 
@@ -595,14 +782,127 @@ fn median_of(values: &mut [f64]) -> f64 {
     values[mid]
 }
 
-/// The descriptor of `image` (grey levels, row-major, the weights' size): m and its noise
-/// floor f as the module documentation defines them.
-pub fn descriptor(image: &[f32], weights: &Weights) -> Result<Descriptor, ContrastError> {
+/// What the row pass sums over an image.
+struct RowSums {
+    /// Σ k·e (row units² per pixel²), Σ k and Σ k·level (row units) over the weighted pixels,
+    /// k the stored weights (whole numbers of 1 / [`WEIGHT_SCALE`], which cancels in m).
+    sums: [f64; 3],
+    /// Weighted pixels left out because they or a neighbour are saturated.
+    dropped: usize,
+    /// The sky tiles' energies.
+    tiles: SkyTiles,
+}
+
+/// The row pass of [`descriptor`], with AVX2 when the CPU has it (the same arithmetic in the
+/// same order: the results are identical, [`lanes`]).
+fn row_pass(image: &Image<'_>, weights: &Weights, limit: Option<f32>) -> RowSums {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { row_pass_avx2(image, weights, limit) };
+    }
+    row_pass_portable::<false>(image, weights, limit)
+}
+
+/// [`row_pass_portable`] compiled for AVX2, its sums in AVX2 registers.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn row_pass_avx2(image: &Image<'_>, weights: &Weights, limit: Option<f32>) -> RowSums {
+    row_pass_portable::<true>(image, weights, limit)
+}
+
+/// Every row with a weighted or a sky-interior pixel: its Sobel energy from the rows above and
+/// below (each image row converted once, into a ring of three), the weighted sums, the sky
+/// tiles; pixels at or next to `limit` (row units) left out.
+#[inline(always)]
+fn row_pass_portable<const AVX: bool>(
+    image: &Image<'_>,
+    weights: &Weights,
+    limit: Option<f32>,
+) -> RowSums {
+    let (width, height) = (weights.width, weights.height);
+    let mut ring = [
+        vec![0.0f32; width],
+        vec![0.0f32; width],
+        vec![0.0f32; width],
+    ];
+    // Per slot: the image row it holds, and whether that row reaches `limit`.
+    let mut held = [(usize::MAX, false); 3];
+    let (mut energy, mut scratch) = (vec![0.0f32; width], vec![0.0f32; width]);
+    let (mut weight, mut sky, mut clipped) =
+        (vec![0u16; width], vec![0.0f32; width], vec![false; width]);
+    let mut out = RowSums {
+        sums: [0.0; 3],
+        dropped: 0,
+        tiles: SkyTiles::new(width, height),
+    };
+    for y in 1..height - 1 {
+        let (weighted, has_sky) = weights.active_rows[y];
+        if !(weighted || has_sky) {
+            continue;
+        }
+        for r in y - 1..=y + 1 {
+            let slot = r % 3;
+            if held[slot].0 != r {
+                image.read(r * width, &mut ring[slot]);
+                // A count, not `any`: it vectorises.
+                let bright =
+                    limit.is_some_and(|l| ring[slot].iter().filter(|&&v| v >= l).count() > 0);
+                held[slot] = (r, bright);
+            }
+        }
+        let [up, row, down] = [(y - 1) % 3, y % 3, (y + 1) % 3].map(|slot| &ring[slot][..]);
+        if has_sky {
+            lanes::row_energy(up, row, down, &mut energy);
+        }
+        let at = y * width..(y + 1) * width;
+        let mut row_weight = &weights.packed_weight[at.clone()];
+        let mut row_total = weights.row_totals[y];
+        if has_sky {
+            for (s, &b) in sky.iter_mut().zip(&weights.sky_interior[at]) {
+                *s = f32::from(b);
+            }
+        }
+        let bright = [y - 1, y, y + 1].iter().any(|&r| held[r % 3].1);
+        if let Some(limit) = limit.filter(|_| bright) {
+            if near_limit(up, row, down, limit, &mut clipped) {
+                weight.copy_from_slice(row_weight);
+                for ((w, s), &c) in weight.iter_mut().zip(&mut sky).zip(&clipped) {
+                    if c {
+                        out.dropped += usize::from(*w > 0);
+                        *w = 0;
+                        *s = 0.0;
+                    }
+                }
+                row_weight = &weight;
+                row_total = weight.iter().map(|&k| u64::from(k)).sum();
+            }
+        }
+        if weighted {
+            let [n, l] =
+                lanes::weighted_energy_sums::<AVX>(up, row, down, row_weight, &mut scratch);
+            out.sums[0] += n;
+            out.sums[1] += row_total as f64;
+            out.sums[2] += l;
+        }
+        if has_sky {
+            out.tiles.add_row::<AVX>(y, &energy, &sky);
+        }
+    }
+    out
+}
+
+/// The descriptor of `image` (the weights' size): m and its noise floor f as the module
+/// documentation defines them.
+pub fn descriptor(image: &Image<'_>, weights: &Weights) -> Result<Descriptor, ContrastError> {
     let (width, height) = (weights.width, weights.height);
     if image.len() != width * height || width < 3 || height < 3 {
         return Err(ContrastError::SizeMismatch {
             pixels: image.len(),
-            weights: weights.weight.len(),
+            weights: weights.weight().len(),
             sky: weights.sky.len(),
         });
     }
@@ -610,66 +910,25 @@ pub fn descriptor(image: &[f32], weights: &Weights) -> Result<Descriptor, Contra
         Saturation::Detect => detect_saturation(image),
         Saturation::Level(level) => Some(level),
     };
+    let unit = 1.0 / f64::from(image.full_scale());
     let a_inf = sky_intensity(image, &weights.sky_samples, saturation).unwrap_or(0.0);
     if a_inf.is_nan() || a_inf <= 0.0 {
-        return Err(ContrastError::NoSky(a_inf));
+        return Err(ContrastError::NoSky(a_inf * unit));
     }
-    let clipped = saturation.map(|level| near_saturated(image, width, height, level));
-    let (mut num, mut den, mut level, mut dropped) = (0.0f64, 0.0f64, 0.0f64, 0usize);
-    let mut tiles = SkyTiles::new(width, height);
-    let (mut energy, mut weight, mut sky) = (
-        vec![0.0f32; width],
-        vec![0.0f32; width],
-        vec![0.0f32; width],
+    let pass = row_pass(
+        image,
+        weights,
+        saturation.map(|level| image.saturation_limit(level)),
     );
-    for y in 1..height - 1 {
-        let (weighted, has_sky) = weights.active_rows[y];
-        if !(weighted || has_sky) {
-            continue;
-        }
-        let at = y * width..(y + 1) * width;
-        row_energy(
-            &image[at.start - width..at.start],
-            &image[at.clone()],
-            &image[at.end..at.end + width],
-            &mut energy,
-        );
-        let (row_weight, row_sky) = match &clipped {
-            None => (
-                &weights.weight[at.clone()],
-                &weights.sky_interior[at.clone()],
-            ),
-            Some(clipped) => {
-                weight.copy_from_slice(&weights.weight[at.clone()]);
-                sky.copy_from_slice(&weights.sky_interior[at.clone()]);
-                for ((w, s), &c) in weight.iter_mut().zip(&mut sky).zip(&clipped[at.clone()]) {
-                    if c {
-                        dropped += (*w > 0.0) as usize;
-                        *w = 0.0;
-                        *s = 0.0;
-                    }
-                }
-                (&weight[..], &sky[..])
-            }
-        };
-        if weighted {
-            let [n, d, l] = weighted_sums(row_weight, &energy, &image[at]);
-            num += n;
-            den += d;
-            level += l;
-        }
-        if has_sky {
-            tiles.add_row(y, &energy, row_sky);
-        }
-    }
+    let [num, den, level] = pass.sums;
     if den <= 0.0 {
-        return Err(if dropped > 0 {
-            ContrastError::AllSaturated(dropped)
+        return Err(if pass.dropped > 0 {
+            ContrastError::AllSaturated(pass.dropped)
         } else {
             ContrastError::NoWeight
         });
     }
-    let (noise_energy, noise, textured_sky) = match tiles.noise_energy() {
+    let (noise_energy, noise, textured_sky) = match pass.tiles.noise_energy() {
         Some(sky) => (
             sky.energy,
             NoiseSource::Sky {
@@ -679,10 +938,12 @@ pub fn descriptor(image: &[f32], weights: &Weights) -> Result<Descriptor, Contra
             sky.textured,
         ),
         None => {
-            let sigma = noise_sigma(image, width, height);
+            let sigma = noise_sigma(&image.to_vec(), width, height);
             (
                 NOISE_ENERGY_PER_VARIANCE * sigma * sigma,
-                NoiseSource::WhiteNoise { sigma },
+                NoiseSource::WhiteNoise {
+                    sigma: sigma * unit,
+                },
                 (0, None),
             )
         }
@@ -690,12 +951,12 @@ pub fn descriptor(image: &[f32], weights: &Weights) -> Result<Descriptor, Contra
     Ok(Descriptor {
         m: (num / den).sqrt() / a_inf,
         noise_floor: noise_energy.sqrt() / a_inf,
-        sky_intensity: a_inf,
-        scene_intensity: level / den,
+        sky_intensity: a_inf * unit,
+        scene_intensity: level / den * unit,
         noise,
         textured_sky,
         saturation_level: saturation,
-        saturated_pixels: dropped,
+        saturated_pixels: pass.dropped,
     })
 }
 
@@ -894,7 +1155,7 @@ mod tests {
             let clean: Vec<f32> = (0..w * h)
                 .map(|i| (base(i % w, i / w) / 255.0) as f32)
                 .collect();
-            let truth = descriptor(&clean, &weights).unwrap().m;
+            let truth = descriptor(&Image::linear(&clean), &weights).unwrap().m;
             for snr in [0.25, 0.5, 1.0, 2.0, 10.0, 100.0] {
                 // The noise σ (grey levels) whose floor √0.375 σ / A∞ is truth / snr.
                 let sigma = truth * sky_level / (snr * NOISE_ENERGY_PER_VARIANCE.sqrt());
@@ -902,7 +1163,7 @@ mod tests {
                 let mut sum = 0.0;
                 for seed in 0..seeds {
                     let image = noisy(w, h, sigma, base, seed);
-                    let d = descriptor(&image, &weights).unwrap();
+                    let d = descriptor(&Image::linear(&image), &weights).unwrap();
                     assert!(
                         matches!(d.noise, NoiseSource::Sky { .. }),
                         "{name} {snr}: {d:?}"
@@ -930,7 +1191,7 @@ mod tests {
         let clean: Vec<f32> = (0..w * h)
             .map(|i| (base(i % w, i / w) / 255.0) as f32)
             .collect();
-        let truth = descriptor(&clean, &weights).unwrap().m;
+        let truth = descriptor(&Image::linear(&clean), &weights).unwrap().m;
         let image = noisy(w, h, 3.0, base, 9);
         let bytes: Vec<u8> = image
             .iter()
@@ -946,7 +1207,7 @@ mod tests {
             .iter()
             .map(|&v| f32::from(v) / 255.0)
             .collect();
-        let d = descriptor(&levels, &weights).unwrap();
+        let d = descriptor(&Image::linear(&levels), &weights).unwrap();
         let on_sky = d.scene_contrast();
         // The same image with white noise of Immerkær's σ as the floor: JPEG took out the
         // high frequencies Immerkær's mask sees, so it leaves noise in the contrast.
@@ -992,7 +1253,7 @@ mod tests {
         let spike = top_spike(&video).expect("a spike at 235");
         assert!((spike * 255.0 - 234.5).abs() < 1e-3);
         // Below full scale one image is not enough; a series at the same level is.
-        assert_eq!(detect_saturation(&video), None);
+        assert_eq!(detect_saturation(&Image::linear(&video)), None);
         let spikes: Vec<Option<f32>> = (0..8).map(|s| top_spike(&clipped_at(235.0, s))).collect();
         let level = series_saturation(&spikes).expect("the series clips at 235");
         let moving: Vec<Option<f32>> = (0..8)
@@ -1000,7 +1261,7 @@ mod tests {
             .collect();
         assert_eq!(series_saturation(&moving), None);
         let d = descriptor(
-            &video,
+            &Image::linear(&video),
             &weights.clone().with_saturation(Saturation::Level(level)),
         )
         .unwrap();
@@ -1011,13 +1272,13 @@ mod tests {
         assert_eq!(d.saturated_pixels, 22 * (h - horizon - 2));
         assert!(matches!(d.noise, NoiseSource::WhiteNoise { .. }));
         // A full-scale spike is saturation on its own.
-        assert!(detect_saturation(&clipped_at(255.0, 4)).is_some());
+        assert!(detect_saturation(&Image::linear(&clipped_at(255.0, 4))).is_some());
         // A natural image has no spike at its top.
         let natural = noisy(w, h, 8.0, |_, _| 120.0, 5);
         assert_eq!(top_spike(&natural), None);
         // A set level applies whatever the histogram.
         let set = weights.with_saturation(Saturation::Level(0.3));
-        let d = descriptor(&natural, &set);
+        let d = descriptor(&Image::linear(&natural), &set);
         assert!(matches!(d, Err(ContrastError::AllSaturated(_))), "{d:?}");
     }
 
@@ -1026,7 +1287,7 @@ mod tests {
         let (w, h, horizon) = (320, 240, 120);
         let weights = half_sky(w, h, horizon);
         let flat = noisy(w, h, 2.0, |_, y| if y < horizon { 200.0 } else { 100.0 }, 6);
-        let reference = descriptor(&flat, &weights).unwrap();
+        let reference = descriptor(&Image::linear(&flat), &weights).unwrap();
         assert_eq!(reference.textured_sky.0, 0);
         // A mountain beyond the model in the sky's lower left corner.
         let mountain = noisy(
@@ -1044,7 +1305,7 @@ mod tests {
             },
             6,
         );
-        let d = descriptor(&mountain, &weights).unwrap();
+        let d = descriptor(&Image::linear(&mountain), &weights).unwrap();
         let (count, bounds) = d.textured_sky;
         assert!(count >= 8, "{count} textured tiles");
         let [x0, y0, x1, y1] = bounds.unwrap();
@@ -1060,7 +1321,7 @@ mod tests {
         let (w, h) = (64, 48);
         let image = noisy(w, h, 2.0, |_, y| if y < 2 { 200.0 } else { 100.0 }, 7);
         let weights = half_sky(w, h, 2);
-        let d = descriptor(&image, &weights).unwrap();
+        let d = descriptor(&Image::linear(&image), &weights).unwrap();
         let NoiseSource::WhiteNoise { sigma } = d.noise else {
             panic!("{:?}", d.noise)
         };
@@ -1087,14 +1348,14 @@ mod tests {
         let range = vec![50.0f32; w * h];
         let weights = Weights::new(w, h, &ones, &range, &sky, 0.5).unwrap();
         // Not on the border, not next to the sky.
-        assert_eq!(weights.weight[11 * w + 5], 1.0);
-        assert_eq!(weights.weight[10 * w + 5], 0.0);
-        assert_eq!(weights.weight[20 * w], 0.0);
-        let a = descriptor(&img, &weights).unwrap();
+        assert_eq!(weights.weight()[11 * w + 5], 1.0);
+        assert_eq!(weights.weight()[10 * w + 5], 0.0);
+        assert_eq!(weights.weight()[20 * w], 0.0);
+        let a = descriptor(&Image::linear(&img), &weights).unwrap();
         // A ramp of 2 grey levels per pixel under a sky of 100.
         assert!((a.m - 0.02).abs() < 1e-9, "{}", a.m);
         let brighter: Vec<f32> = img.iter().map(|p| 1.5 * p).collect();
-        let b = descriptor(&brighter, &weights).unwrap();
+        let b = descriptor(&Image::linear(&brighter), &weights).unwrap();
         assert!((a.m / b.m - 1.0).abs() < 1e-6);
         let none = vec![-0.5f32; w * h];
         assert_eq!(
@@ -1108,7 +1369,7 @@ mod tests {
         );
         let dark = vec![0.0f32; w * h];
         assert!(matches!(
-            descriptor(&dark, &weights),
+            descriptor(&Image::linear(&dark), &weights),
             Err(ContrastError::NoSky(_))
         ));
     }
@@ -1132,7 +1393,7 @@ mod tests {
             },
             8,
         );
-        let d = descriptor(&mountain, &weights).unwrap();
+        let d = descriptor(&Image::linear(&mountain), &weights).unwrap();
         let mut check = SeriesCheck::default();
         for _ in 0..3 {
             check.add(&d);
@@ -1146,7 +1407,75 @@ mod tests {
         assert!(warnings[1].contains("darker than the scene in 3 of 3"));
         let clean = noisy(w, h, 2.0, |_, y| if y < horizon { 200.0 } else { 100.0 }, 8);
         let mut check = SeriesCheck::default();
-        check.add(&descriptor(&clean, &weights).unwrap());
+        check.add(&descriptor(&Image::linear(&clean), &weights).unwrap());
         assert!(check.warnings().is_empty());
+    }
+
+    #[test]
+    fn issue_14_decoded_levels_give_the_descriptor_of_their_linear_image() {
+        let (w, h, horizon) = (203, 150, 50);
+        let weights = half_sky(w, h, horizon);
+        let levels: Vec<u8> = noisy(
+            w,
+            h,
+            2.0,
+            |x, y| {
+                if y < horizon {
+                    236.0
+                } else {
+                    90.0 + 4.0 * sparse_edges(x, y) + 2.0 * uniform_texture(x, y)
+                }
+            },
+            11,
+        )
+        .iter()
+        .map(|v| (v * 255.0).round().clamp(0.0, 235.0) as u8)
+        .collect();
+        let decoded = LuminanceLevels::Eight {
+            width: w as u32,
+            height: h as u32,
+            values: levels.clone(),
+        };
+        // The two differ by f32 rounding alone: a sky step of one level at 0.83 of full scale
+        // carries f32's 6·10⁻⁸ relative error times 0.83 / 0.008 ≈ 10⁻⁵ into its energy.
+        let close = |a: f64, b: f64| (a / b - 1.0).abs() < 2e-5;
+        for gamma in [1.0f32, 2.2] {
+            let linear: Vec<f32> = levels
+                .iter()
+                .map(|&v| (f32::from(v) / 255.0).powf(gamma))
+                .collect();
+            for saturation in [Saturation::Detect, Saturation::Level(235.0 / 255.0)] {
+                let weights = weights.clone().with_saturation(saturation);
+                let a = descriptor(&Image::levels(&decoded, gamma), &weights).unwrap();
+                // The linear image's saturation level is the encoded one raised to γ.
+                let linear_weights = weights.clone().with_saturation(match saturation {
+                    Saturation::Level(l) => Saturation::Level(l.powf(gamma)),
+                    Saturation::Detect => Saturation::Detect,
+                });
+                let b = descriptor(&Image::linear(&linear), &linear_weights).unwrap();
+                assert!(close(a.m, b.m), "γ {gamma}: {} vs {}", a.m, b.m);
+                assert!(
+                    close(a.noise_floor, b.noise_floor),
+                    "γ {gamma}: {a:?} vs {b:?}"
+                );
+                assert!(close(a.sky_intensity, b.sky_intensity));
+                assert!(close(a.scene_intensity, b.scene_intensity));
+                assert_eq!(a.saturated_pixels, b.saturated_pixels);
+            }
+        }
+        // `--saturation 235` holds level 235 itself, whatever the rounding of 235 / 255: the
+        // sky, clipped at 235, is left out of the noise tiles (too few remain: Immerkær's σ),
+        // and no weighted pixel reaches 235, so none is dropped …
+        let set = weights.with_saturation(Saturation::Level(235.0 / 255.0));
+        let d = descriptor(&Image::levels(&decoded, 1.0), &set).unwrap();
+        assert_eq!(d.saturated_pixels, 0);
+        assert!(matches!(d.noise, NoiseSource::WhiteNoise { .. }));
+        // … while a level of 236 leaves the sky at 235 unclipped, measured on its tiles.
+        let d = descriptor(
+            &Image::levels(&decoded, 1.0),
+            &set.with_saturation(Saturation::Level(236.0 / 255.0)),
+        )
+        .unwrap();
+        assert!(matches!(d.noise, NoiseSource::Sky { .. }));
     }
 }

@@ -6,10 +6,11 @@ use std::path::{Path, PathBuf};
 use sitecast_depth::raster::{read_f32_tiff, read_mask};
 
 use crate::contrast::{
-    descriptor, gradient_energy, series_saturation, top_spike, ContrastError, Descriptor, Weights,
+    descriptor, gradient_energy, series_saturation, top_spike, ContrastError, Descriptor, Image,
+    Weights,
 };
 use crate::model::DepthModel;
-use crate::series::read_luminance;
+use crate::series::{read_luminance, read_luminance_levels, LuminanceLevels};
 
 /// Why the inputs or an image cannot be measured.
 #[derive(Debug, thiserror::Error)]
@@ -188,21 +189,17 @@ pub fn read_lambertian(path: &Path, width: usize, height: usize) -> Result<Vec<f
         .collect())
 }
 
-/// The image at `path` as linear intensities: its grey levels (0 to 1) raised to the camera's
-/// `gamma` (1 for a linear camera, as eq. 4 assumes; about 2.2 for sRGB-like encoding).
-fn linear_image(path: &Path, weights: &Weights, gamma: f32) -> Result<Vec<f32>, MeasureError> {
-    let mut image = read_luminance(path, Some((weights.width as u32, weights.height as u32)))
-        .map_err(|e| file_error(path, e.to_string()))?;
-    if gamma != 1.0 {
-        image.values.iter_mut().for_each(|v| *v = v.powf(gamma));
-    }
-    Ok(image.values)
+/// The grey levels of the image at `path`, checked against the weights' size.
+fn read_levels(path: &Path, weights: &Weights) -> Result<LuminanceLevels, MeasureError> {
+    let size = (weights.width as u32, weights.height as u32);
+    read_luminance_levels(path, Some(size), Vec::new()).map_err(|e| file_error(path, e.to_string()))
 }
 
-/// The descriptor of the image at `path`, linearised with `gamma`.
+/// The descriptor of the image at `path`, linearised with the camera's `gamma` (1 for a
+/// linear camera, as eq. 4 assumes; about 2.2 for sRGB-like encoding).
 pub fn measure(path: &Path, weights: &Weights, gamma: f32) -> Result<Descriptor, MeasureError> {
-    let image = linear_image(path, weights, gamma)?;
-    descriptor(&image, weights).map_err(|source| MeasureError::Contrast {
+    let levels = read_levels(path, weights)?;
+    descriptor(&Image::levels(&levels, gamma), weights).map_err(|source| MeasureError::Contrast {
         path: path.to_path_buf(),
         source,
     })
@@ -215,13 +212,16 @@ pub fn measure_with_gradient(
     weights: &Weights,
     gamma: f32,
 ) -> Result<(Descriptor, Vec<f32>), MeasureError> {
-    let image = linear_image(path, weights, gamma)?;
+    let levels = read_levels(path, weights)?;
+    let image = Image::levels(&levels, gamma);
     let d = descriptor(&image, weights).map_err(|source| MeasureError::Contrast {
         path: path.to_path_buf(),
         source,
     })?;
-    let scale = (1.0 / (d.sky_intensity * d.sky_intensity)) as f32;
-    let g = gradient_energy(&image, weights.width, weights.height)
+    // A∞ in the image's row units, as `gradient_energy` sees them.
+    let a_inf = d.sky_intensity * f64::from(image.full_scale());
+    let scale = (1.0 / (a_inf * a_inf)) as f32;
+    let g = gradient_energy(&image.to_vec(), weights.width, weights.height)
         .into_iter()
         .map(|g| g * scale)
         .collect();
