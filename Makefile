@@ -139,7 +139,7 @@ table1: deps
 # SITECAST_HIGHWAY_DIR holds it. One Markdown table, also in $(VALIDATE_DIR)/validate.md and
 # validate.csv. Not part of `make test`. The scorer runs on Debian's python3 (numpy, PIL, GDAL).
 VALIDATE_DIR ?= out/validate
-VALIDATE_DEB_PACKAGES := python3-numpy python3-pil python3-gdal
+VALIDATE_DEB_PACKAGES := python3-numpy python3-pil python3-gdal python3-scipy
 validate: deps
 	$(call install_missing,$(VALIDATE_DEB_PACKAGES))
 	$(CARGO) build --release --locked

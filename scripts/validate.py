@@ -146,6 +146,60 @@ def cmd_split(a):
           f"+ {len(fit) - fog_fit} clear-sky frames -> {a.fit}; {len(test)} frames -> {a.test}")
 
 
+def cmd_highway(a):
+    """The highway case's inputs from the benchmark's PublishedData/ (Z-H-XU/Benchmark-Visibility):
+    index.csv (every frame of VideoFrame/DataYYYYMMDD/, file,time,visibility_m: the day's 64
+    meter readings of GroundTruth/Vis-DD-Feb-2020.mat in the sorted order of its frames, local
+    time UTC+8 from the file name), fit_index.csv (the first 10 days), test_index.csv (the other
+    days, without visibility_m), clear_index.csv (the fit days' frames at the meter's cap,
+    20 000 m, for the Lambertian map) and a flat DTM at height 0 around the camera (dtm.tif)."""
+    import numpy as np
+    import scipy.io
+    from osgeo import gdal, osr
+
+    data, out = Path(a.data), Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    days = sorted(d for d in (data / "VideoFrame").iterdir() if d.is_dir() and d.name.startswith("Data"))
+    if not days:
+        raise Failure(f"'{data}/VideoFrame' has no DataYYYYMMDD folder")
+    rows = []
+    for n, day in enumerate(days):
+        date = day.name[4:]
+        frames = sorted(f.name for f in day.iterdir() if f.suffix.lower() == ".jpg")
+        mat = data / "GroundTruth" / f"Vis-{date[6:8]}-Feb-{date[:4]}.mat"
+        try:
+            readings = np.ravel(scipy.io.loadmat(mat)["vis_data"]).astype(float)
+        except (OSError, KeyError, ValueError) as e:
+            raise Failure(f"cannot read the meter readings '{mat}': {e}") from e
+        if len(readings) != len(frames):
+            raise Failure(f"'{mat}': {len(readings)} readings for the {len(frames)} frames of '{day}'")
+        for name, v in zip(frames, readings):
+            y, mo, d, hh, mm = name[:-4].split("-")
+            time = f"{y}-{mo}-{d}T{hh}:{mm}:00+08:00"
+            rows.append((n, [f"VideoFrame/{day.name}/{name}", time, f"{v:g}"]))
+    header = ["file", "time", "visibility_m"]
+    fit = [r for n, r in rows if n < a.fit_days]
+    test = [r for n, r in rows if n >= a.fit_days]
+    write_csv(out / "index.csv", header, [r for _, r in rows])
+    write_csv(out / "fit_index.csv", header, fit)
+    write_csv(out / "test_index.csv", header[:2], [r[:2] for r in test])
+    clear = [r for r in fit if float(r[2]) >= 20000]
+    write_csv(out / "clear_index.csv", header, clear)
+    # The flat road: 6 km square at 10 m, height 0, in the camera's frame.
+    camera = json.loads(Path(a.camera).read_text(encoding="utf-8"))
+    x, y, _ = camera["pose"]["position"]
+    n, px = 601, 10.0
+    ds = gdal.GetDriverByName("GTiff").Create(str(out / "dtm.tif"), n, n, 1, gdal.GDT_Float32)
+    ds.SetGeoTransform((x - (n // 2 + 0.5) * px, px, 0, y + (n // 2 + 0.5) * px, 0, -px))
+    srs = osr.SpatialReference()
+    srs.SetFromUserInput(camera["pose"]["crs"])
+    ds.SetProjection(srs.ExportToWkt())
+    ds.GetRasterBand(1).WriteArray(np.zeros((n, n), np.float32))
+    ds = None
+    print(f"{data}: {len(rows)} frames of {len(days)} days; fit {len(fit)} (the first {a.fit_days} days, "
+          f"{len(clear)} at 20 000 m), test {len(test)} -> {out}")
+
+
 def cmd_argv(a):
     """The command `sitecast run` executes for a step (run.json), options replaced or dropped,
     written NUL-separated (without the program name) for bash's mapfile."""
@@ -423,6 +477,13 @@ def main():
     s.add_argument("--fit", required=True)
     s.add_argument("--test", required=True)
     s.set_defaults(run=cmd_split)
+
+    s = sub.add_parser("highway")
+    s.add_argument("--data", required=True, help="the benchmark's PublishedData/ folder")
+    s.add_argument("--camera", required=True)
+    s.add_argument("--fit-days", type=int, default=10)
+    s.add_argument("--out", required=True)
+    s.set_defaults(run=cmd_highway)
 
     s = sub.add_parser("argv")
     s.add_argument("--run-json", required=True)

@@ -64,3 +64,47 @@ fn issue2_bad_camera_file_exits_2_names_the_key_and_writes_nothing() {
     assert_bad_input(&missing);
     assert!(stderr(&missing).contains("missing.json"));
 }
+
+/// Issue 14: the highway benchmark's camera, derived once from its lane markings
+/// (`scripts/highway_camera.py`), must keep putting the pixels of the three road lines seen in
+/// its clear frame 2020-02-02 11:42 on ground lines 3.75 m apart (a two-lane carriageway).
+/// Rays through two pixels of each line meet the road (height 0) at lateral offsets, across
+/// the road's direction, that must differ by one lane: the fit's 1.3 px RMS at 30–100 m is
+/// 2–8 cm, so 0.15 m is a regression, not noise.
+#[test]
+fn issue14_the_highway_camera_puts_the_lane_lines_a_lane_apart() {
+    use sitecast_camera::file::CameraFile;
+    let path = fixtures().join("highway").join("camera.json");
+    let camera = CameraFile::read(&path).unwrap();
+    let pose = &camera.pose.as_ref().expect("a posed camera").pose;
+    let psi = camera.extra["calibration"]["road_direction_from_heading_deg"]
+        .as_f64()
+        .unwrap()
+        .to_radians();
+    let across = nalgebra::Vector3::new(-psi.cos(), psi.sin(), 0.0);
+    let centre = pose.centre().coords;
+    let lateral = |u: f64, v: f64| {
+        let ray = camera
+            .model
+            .unproject(&nalgebra::Point2::new(u, v))
+            .unwrap();
+        let d = pose.ray_to_world(&ray.into_inner());
+        assert!(d.z < 0.0, "pixel ({u}, {v}) looks above the horizon");
+        let ground = centre + d * (-centre.z / d.z);
+        (ground - centre).dot(&across)
+    };
+    // Two pixels of each line, found as its brightest pixels in that frame.
+    let shoulder = [lateral(974.0, 953.0), lateral(1134.0, 826.0)];
+    let lane = [lateral(810.0, 697.0), lateral(1330.0, 522.0)];
+    let barrier = [lateral(200.0, 713.0), lateral(1000.0, 551.0)];
+    for pair in [shoulder, lane, barrier] {
+        assert!((pair[0] - pair[1]).abs() < 0.15, "{pair:?}: not one line");
+    }
+    let mean = |p: [f64; 2]| (p[0] + p[1]) / 2.0;
+    for (inner, outer) in [(mean(shoulder), mean(lane)), (mean(lane), mean(barrier))] {
+        assert!(
+            (outer - inner - 3.75).abs() < 0.15,
+            "lines {inner:.2} m and {outer:.2} m: not a lane apart"
+        );
+    }
+}

@@ -134,31 +134,43 @@ fn table(out: &Path) -> Vec<(usize, f64)> {
         .collect()
 }
 
+/// `visibility calibrate` of a series with the bundled camera, writing `out`, with `extra`
+/// options after the inputs.
+fn calibrate_series(
+    images: &Path,
+    index: &Path,
+    depth: &Path,
+    lambertian: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> std::process::Output {
+    let mut args: Vec<std::ffi::OsString> = vec![
+        "visibility".into(),
+        "calibrate".into(),
+        "--images".into(),
+        images.into(),
+        "--index".into(),
+        index.into(),
+        "--camera".into(),
+        site("camera.json").into(),
+        "--depth".into(),
+        depth.into(),
+        "--lambertian".into(),
+        lambertian.into(),
+        "--out".into(),
+        out.into(),
+    ];
+    args.extend(extra.iter().map(Into::into));
+    run(&args.iter().map(|a| a.as_os_str()).collect::<Vec<_>>())
+}
+
 #[test]
 fn issue7_calibrate_estimate_evaluate_on_a_koschmieder_series() {
     let dir = tempfile::tempdir().unwrap();
     let (images, index, depth, lambertian) = series(dir.path(), 60);
-    let camera = site("camera.json");
     let calibrate_with = |extra: &[&str], out: &Path| {
-        let mut args: Vec<std::ffi::OsString> = vec![
-            "visibility".into(),
-            "calibrate".into(),
-            "--images".into(),
-            images.clone().into(),
-            "--index".into(),
-            index.clone().into(),
-            "--camera".into(),
-            camera.clone().into(),
-            "--depth".into(),
-            depth.clone().into(),
-            "--lambertian".into(),
-            lambertian.clone().into(),
-            "--out".into(),
-            out.into(),
-            "-q".into(),
-        ];
-        args.extend(extra.iter().map(Into::into));
-        run(&args.iter().map(|a| a.as_os_str()).collect::<Vec<_>>())
+        let extra: Vec<&str> = extra.iter().copied().chain(["-q"]).collect();
+        calibrate_series(&images, &index, &depth, &lambertian, out, &extra)
     };
     let mut tables = Vec::new();
     for (mode, model, extra) in [
@@ -403,26 +415,11 @@ fn issue_14_flagged_estimates_name_their_bound_and_table1_is_made_three_ways() {
     }
     let model = dir.path().join("model.json");
     let calibrate = |extra: &[&str]| {
-        let mut args: Vec<std::ffi::OsString> = vec![
-            "visibility".into(),
-            "calibrate".into(),
-            "--images".into(),
-            images.clone().into(),
-            "--index".into(),
-            index.clone().into(),
-            "--camera".into(),
-            site("camera.json").into(),
-            "--depth".into(),
-            depth.clone().into(),
-            "--lambertian".into(),
-            lambertian.clone().into(),
-            "--fit-max-visibility".into(),
-            "1000".into(),
-            "--out".into(),
-            model.clone().into(),
-        ];
-        args.extend(extra.iter().map(Into::into));
-        run(&args.iter().map(|a| a.as_os_str()).collect::<Vec<_>>())
+        let extra: Vec<&str> = ["--fit-max-visibility", "1000"]
+            .into_iter()
+            .chain(extra.iter().copied())
+            .collect();
+        calibrate_series(&images, &index, &depth, &lambertian, &model, &extra)
     };
     assert_bad_input(&calibrate(&["--saturation", "300"]));
     let out = calibrate(&[]);

@@ -406,26 +406,7 @@ fn precision_recall(
 }
 
 fn lambertian_run(s: &Series, out: &Path, profile: &str, extra: &[&str]) -> serde_json::Value {
-    let mut args: Vec<std::ffi::OsString> = vec![
-        "visibility".into(),
-        "lambertian".into(),
-        "--images".into(),
-        s.dir.clone().into(),
-        "--index".into(),
-        s.index.clone().into(),
-        "--camera".into(),
-        s.camera.clone().into(),
-        "--sky-mask".into(),
-        s.sky.clone().into(),
-        "--profile".into(),
-        profile.into(),
-        "--out".into(),
-        out.into(),
-    ];
-    args.extend(extra.iter().map(Into::into));
-    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
-    let output = run(&refs);
-    assert_success(&output);
+    let (output, summary) = lambertian_cli(s, out, profile, true, extra);
     let err = stderr(&output);
     // The bad rows are reported on stderr with their lines, and skipped.
     for line in [
@@ -441,7 +422,7 @@ fn lambertian_run(s: &Series, out: &Path, profile: &str, extra: &[&str]) -> serd
         "{}",
         stdout(&output)
     );
-    json(&out.with_extension("json"))
+    summary
 }
 
 /// Fraction of the pixels of each class at or above the threshold.
