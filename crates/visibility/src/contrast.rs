@@ -824,6 +824,12 @@ fn row_pass_portable<const AVX: bool>(
     limit: Option<f32>,
 ) -> RowSums {
     let (width, height) = (weights.width, weights.height);
+    // 8-bit levels that are their own row values: with AVX2 the integer kernel reads them
+    // directly, and rows are converted to f32 only for the sky tiles and the saturation check.
+    let bytes = match image.pixels {
+        Pixels::Eight(levels) if AVX && image.gamma == 1.0 => Some(levels),
+        _ => None,
+    };
     let mut ring = [
         vec![0.0f32; width],
         vec![0.0f32; width],
@@ -844,7 +850,8 @@ fn row_pass_portable<const AVX: bool>(
         if !(weighted || has_sky) {
             continue;
         }
-        for r in y - 1..=y + 1 {
+        let needs_f32 = bytes.is_none() || has_sky || limit.is_some();
+        for r in (y - 1..=y + 1).filter(|_| needs_f32) {
             let slot = r % 3;
             if held[slot].0 != r {
                 image.read(r * width, &mut ring[slot]);
@@ -882,8 +889,17 @@ fn row_pass_portable<const AVX: bool>(
             }
         }
         if weighted {
-            let [n, l] =
-                lanes::weighted_energy_sums::<AVX>(up, row, down, row_weight, &mut scratch);
+            let [n, l] = match bytes {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `bytes` is only set where `AVX` is, on a CPU with AVX2.
+                Some(levels) => unsafe {
+                    lanes::weighted_energy_sums_u8(
+                        [y - 1, y, y + 1].map(|r| &levels[r * width..(r + 1) * width]),
+                        row_weight,
+                    )
+                },
+                _ => lanes::weighted_energy_sums::<AVX>(up, row, down, row_weight, &mut scratch),
+            };
             out.sums[0] += n;
             out.sums[1] += row_total as f64;
             out.sums[2] += l;

@@ -146,6 +146,109 @@ unsafe fn weighted_energy_lanes_avx2(
     out
 }
 
+/// [`weighted_energy_sums`] of 8-bit rows whose row values are their levels (γ = 1), in
+/// AVX2's 16-bit integer lanes, straight from the decoded bytes: the Sobel sums are exact in
+/// 16 bits (at most 4 · 255) and gx² + gy² in 32 (`vpmaddwd`), so the energies are those of
+/// the f32 rows to the bit, and so are the sums (the same products added to the same lanes in
+/// the same order, the tail as [`row_energy`] computes it); about half the instructions, and
+/// no f32 copy of the rows.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(super) unsafe fn weighted_energy_sums_u8(rows: [&[u8]; 3], weight: &[u16]) -> [f64; 2] {
+    let n = rows[1].len();
+    let whole = (n - 2) - (n - 2) % LANES;
+    // SAFETY: the caller's CPU has AVX2.
+    let lanes = unsafe { weighted_energy_lanes_u8_avx2(rows, &weight[1..whole + 1]) };
+    let mut out = lanes.map(|lane| lane.iter().map(|&x| f64::from(x)).sum::<f64>());
+    let [up, row, down] = rows.map(|r| move |x: usize| f32::from(r[x]));
+    for (x, &k) in weight.iter().enumerate().take(n - 1).skip(whole + 1) {
+        let gx = (up(x + 1) + 2.0 * row(x + 1) + down(x + 1))
+            - (up(x - 1) + 2.0 * row(x - 1) + down(x - 1));
+        let gy =
+            (down(x - 1) + 2.0 * down(x) + down(x + 1)) - (up(x - 1) + 2.0 * up(x) + up(x + 1));
+        let e = (gx * gx + gy * gy) * (1.0 / 64.0);
+        let w = f32::from(k);
+        out[0] += f64::from(w * e);
+        out[1] += f64::from(w * row(x));
+    }
+    out
+}
+
+/// The lanes of [`weighted_energy_sums_u8`] in AVX2 registers, for the `weight.len()` (a
+/// multiple of [`LANES`]) pixels from x = 1 on, in the lane order of
+/// [`weighted_energy_lanes_avx2`] (lane k: the pixels x ≡ k + 1 mod 16).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn weighted_energy_lanes_u8_avx2(rows: [&[u8]; 3], weight: &[u16]) -> [[f32; LANES]; 2] {
+    use std::arch::x86_64::*;
+    let n = weight.len();
+    let [up, row, down] = rows;
+    assert!(n % LANES == 0 && up.len() >= n + 2 && row.len() >= n + 2 && down.len() >= n + 2);
+    let sixty_fourth = _mm256_set1_ps(1.0 / 64.0);
+    let zero = _mm256_setzero_si256();
+    // Unpacking interleaves within 128-bit halves: the low unpack holds pixels 0–3 and 8–11 of
+    // each 16, the high one 4–7 and 12–15.
+    let (mut e_lo, mut e_hi, mut v_lo, mut v_hi) = (
+        _mm256_setzero_ps(),
+        _mm256_setzero_ps(),
+        _mm256_setzero_ps(),
+        _mm256_setzero_ps(),
+    );
+    for at in (0..n).step_by(LANES) {
+        // SAFETY: at + 2 + 16 ≤ n + 2 bytes of each row, and at + 16 ≤ n weights (asserted).
+        let load = |v: &[u8], k: usize| unsafe {
+            _mm256_cvtepu8_epi16(_mm_loadu_si128(v.as_ptr().add(k).cast()))
+        };
+        let (u0, u1, u2) = (load(up, at), load(up, at + 1), load(up, at + 2));
+        let (r0, r1, r2) = (load(row, at), load(row, at + 1), load(row, at + 2));
+        let (d0, d1, d2) = (load(down, at), load(down, at + 1), load(down, at + 2));
+        let side = |a, b, c| _mm256_add_epi16(_mm256_add_epi16(a, _mm256_slli_epi16::<1>(b)), c);
+        let gx = _mm256_sub_epi16(side(u2, r2, d2), side(u0, r0, d0));
+        let gy = _mm256_sub_epi16(side(d0, d1, d2), side(u0, u1, u2));
+        let energy = |pairs| {
+            _mm256_mul_ps(
+                _mm256_cvtepi32_ps(_mm256_madd_epi16(pairs, pairs)),
+                sixty_fourth,
+            )
+        };
+        let (lo, hi) = (
+            energy(_mm256_unpacklo_epi16(gx, gy)),
+            energy(_mm256_unpackhi_epi16(gx, gy)),
+        );
+        // SAFETY: at + 16 ≤ n weights.
+        let w = unsafe { _mm256_loadu_si256(weight.as_ptr().add(at).cast()) };
+        let w_lo = _mm256_cvtepi32_ps(_mm256_unpacklo_epi16(w, zero));
+        let w_hi = _mm256_cvtepi32_ps(_mm256_unpackhi_epi16(w, zero));
+        let r_lo = _mm256_cvtepi32_ps(_mm256_unpacklo_epi16(r1, zero));
+        let r_hi = _mm256_cvtepi32_ps(_mm256_unpackhi_epi16(r1, zero));
+        e_lo = _mm256_add_ps(e_lo, _mm256_mul_ps(w_lo, lo));
+        e_hi = _mm256_add_ps(e_hi, _mm256_mul_ps(w_hi, hi));
+        v_lo = _mm256_add_ps(v_lo, _mm256_mul_ps(w_lo, r_lo));
+        v_hi = _mm256_add_ps(v_hi, _mm256_mul_ps(w_hi, r_hi));
+    }
+    let unpermute = |lo: __m256, hi: __m256| {
+        let (mut a, mut b) = ([0.0f32; 8], [0.0f32; 8]);
+        // SAFETY: each store writes 8 lanes.
+        unsafe {
+            _mm256_storeu_ps(a.as_mut_ptr(), lo);
+            _mm256_storeu_ps(b.as_mut_ptr(), hi);
+        }
+        let mut out = [0.0f32; LANES];
+        out[..4].copy_from_slice(&a[..4]);
+        out[4..8].copy_from_slice(&b[..4]);
+        out[8..12].copy_from_slice(&a[4..]);
+        out[12..].copy_from_slice(&b[4..]);
+        out
+    };
+    [unpermute(e_lo, e_hi), unpermute(v_lo, v_hi)]
+}
+
 /// Σ e·m and Σ m over a tile's row segment of [`TILE`] pixels, each by a halving tree (lane k
 /// plus lane k + 8, then k + 4, then k + 2, then k + 1).
 #[inline(always)]
@@ -225,6 +328,31 @@ mod tests {
                 (portable[0] - exact).abs() <= 1e-5 * exact,
                 "{n}: {portable:?} {exact}"
             );
+        }
+        // 8-bit rows: the integer kernel gives the f32 rows' sums to the bit.
+        for n in [3, 18, 37, 1918, 1920] {
+            let bytes: Vec<Vec<u8>> = (0..3)
+                .map(|r| row(n, 10 + r).iter().map(|&v| (v * 255.0) as u8).collect())
+                .collect();
+            let floats: Vec<Vec<f32>> = bytes
+                .iter()
+                .map(|b| b.iter().map(|&v| f32::from(v)).collect())
+                .collect();
+            let weight: Vec<u16> = row(n, 9).iter().map(|&v| (v * 65535.0) as u16).collect();
+            let mut scratch = vec![0.0; n];
+            let f32_rows = [&floats[0][..], &floats[1][..], &floats[2][..]];
+            let reference = weighted_energy_sums::<false>(
+                f32_rows[0],
+                f32_rows[1],
+                f32_rows[2],
+                &weight,
+                &mut scratch,
+            );
+            // SAFETY: this CPU has AVX2, checked above.
+            let integer = unsafe {
+                weighted_energy_sums_u8([&bytes[0][..], &bytes[1][..], &bytes[2][..]], &weight)
+            };
+            assert_eq!(reference, integer, "{n} pixels");
         }
         let e: [f32; TILE] = row(TILE, 4).try_into().unwrap();
         let m: [f32; TILE] = std::array::from_fn(|k| (k % 3 != 0) as u8 as f32);
