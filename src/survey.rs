@@ -227,10 +227,10 @@ fn predict(yaw_deg: f64, depth_dir: &Path, a: &Assumptions) -> Result<Candidate,
     .map_err(|e| Failure::failed(std::io::Error::other(e.to_string())))?;
     let mut depths: Vec<f32> = Vec::new();
     let mut mass: Vec<f64> = Vec::new();
-    for (d, w) in depth.range.iter().zip(weights.weight()) {
-        if *w > 0.0 {
+    for (d, w) in depth.range.iter().zip(weights.weights()) {
+        if w > 0.0 {
             depths.push(*d);
-            mass.push(f64::from(*w));
+            mass.push(f64::from(w));
         }
     }
     let surface_fraction = depths.len() as f64 / depth.range.len() as f64;

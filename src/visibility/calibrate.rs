@@ -209,9 +209,9 @@ fn pixel_masses(
     gamma: f32,
     ui: &Ui,
 ) -> Vec<f64> {
-    let n = weights.weight().len();
+    let n = weights.weights().len();
     let (ea, aa) = fold_pixel_energies(sources, depth, weights, gamma, ui);
-    let w = |i: usize| f64::from(weights.weight()[i]);
+    let w = |i: usize| f64::from(weights.weight(i));
     let determined: Vec<usize> = (0..n).filter(|&i| w(i) > 0.0 && aa[i] >= 1.0).collect();
     let fitted = |i: usize| ea[i] / aa[i];
     let mean_prior = || {
@@ -261,7 +261,7 @@ fn fold_pixel_energies(
     gamma: f32,
     ui: &Ui,
 ) -> (Vec<f64>, Vec<f64>) {
-    let n = weights.weight().len();
+    let n = weights.weights().len();
     let (mut ea, mut aa) = (vec![0.0f64; n], vec![0.0f64; n]);
     let bar = ui.bar(sources.len() as u64, "per-pixel contrasts");
     for chunk in sources.chunks(4 * rayon::current_num_threads()) {
@@ -283,7 +283,7 @@ fn fold_pixel_energies(
             };
             let floor2 = d.noise_floor * d.noise_floor;
             for i in 0..n {
-                if weights.weight()[i] > 0.0 {
+                if weights.weight(i) > 0.0 {
                     let a = (-2.0 * KOSCHMIEDER * f64::from(depth.range[i]) / v).exp();
                     ea[i] += (f64::from(g[i]) - floor2) * a;
                     aa[i] += a * a;
@@ -513,7 +513,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         fit_max_visibility_m: args.fit_max_visibility,
         clear_visibility_m: needs_clear.then_some(clear_visibility),
         image_size: [depth.width, depth.height],
-        weighted_pixels: weights.weight().iter().filter(|&&w| w > 0.0).count(),
+        weighted_pixels: weights.weights().filter(|&w| w > 0.0).count(),
         inputs: ModelInputs {
             depth: absolute(&args.depth),
             lambertian: absolute(&args.lambertian),

@@ -54,6 +54,12 @@ impl Class {
         )
     }
 
+    /// The Lambertian classes whose light peaks at solar noon (what the paper's profiles
+    /// follow): north and south walls and roofs, not the east and west walls.
+    fn peaks_at_noon(self) -> bool {
+        matches!(self, Class::North | Class::South | Class::Roof)
+    }
+
     fn normal(self) -> Direction {
         match self {
             Class::North => Direction::surface_normal(FRAC_PI_2, 0.0),
@@ -468,8 +474,8 @@ fn issue6_lambertian_maps_of_a_simulated_series_separate_lambertian_surfaces() {
     let s = simulate(dir.path(), Exposure::Ground);
     let maps = dir.path().join("maps");
     let threshold = 0.9f32;
-    let noon = |c: Class| matches!(c, Class::North | Class::South | Class::Roof);
-    let all = |c: Class| c.lambertian();
+    let noon = Class::peaks_at_noon;
+    let all = Class::lambertian;
     let normals = s.normals.to_str().unwrap().to_string();
     type Applicable<'a> = &'a dyn Fn(Class) -> bool;
     let runs: Vec<(&str, Vec<&str>, Applicable, f64, f64)> = vec![
@@ -682,8 +688,8 @@ fn issue14_the_default_normalisation_is_chosen_from_the_data() {
     let s = simulate(dir.path(), Exposure::Sky);
     let maps = dir.path().join("maps");
     let threshold = 0.9f32;
-    let noon = |c: Class| matches!(c, Class::North | Class::South | Class::Roof);
-    let all = |c: Class| c.lambertian();
+    let noon = Class::peaks_at_noon;
+    let all = Class::lambertian;
     let mut table = String::new();
     let mut map = |profile: &str,
                    mask: bool,

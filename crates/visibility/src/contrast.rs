@@ -505,11 +505,10 @@ pub struct Weights {
     pub width: usize,
     /// Image height, pixels.
     pub height: usize,
-    /// Per pixel: its weight in [0, 1] (0 = not counted), a whole number of 1 / 65535.
-    weight: Vec<f32>,
-    /// The same weights as those whole numbers: what the descriptor reads, a quarter of the
-    /// memory traffic (weights are read for every image, and the f32 ones had made the
-    /// descriptor wait on memory).
+    /// Per pixel: its weight in [0, 1] (0 = not counted) as a whole number of 1 / 65535
+    /// ([`Weights::weight`] gives its value): what the descriptor reads, a quarter of the
+    /// memory traffic of f32 weights (weights are read for every image, and f32 ones had made
+    /// the descriptor wait on memory).
     packed_weight: Vec<u16>,
     /// Per pixel: in the sky region (where A∞ and the noise are measured).
     pub sky: Vec<bool>,
@@ -573,7 +572,6 @@ impl Weights {
         Ok(Weights {
             width,
             height,
-            weight: packed_weight.iter().map(|&k| unpack_weight(k)).collect(),
             packed_weight,
             sky_interior: interior(sky, width, height),
             active_rows: Vec::new(),
@@ -627,14 +625,19 @@ impl Weights {
         Weights { saturation, ..self }
     }
 
-    /// Per pixel: its weight in [0, 1] (0 = not counted), row-major.
-    pub fn weight(&self) -> &[f32] {
-        &self.weight
+    /// The weight in [0, 1] of pixel `i` (row-major; 0 = not counted).
+    pub fn weight(&self, i: usize) -> f32 {
+        unpack_weight(self.packed_weight[i])
+    }
+
+    /// Every pixel's weight, row-major.
+    pub fn weights(&self) -> impl ExactSizeIterator<Item = f32> + '_ {
+        self.packed_weight.iter().map(|&k| unpack_weight(k))
     }
 
     /// Σ wᵢ.
     pub fn total(&self) -> f64 {
-        self.weight.iter().map(|&w| f64::from(w)).sum()
+        self.weights().map(f64::from).sum()
     }
 }
 
@@ -918,7 +921,7 @@ pub fn descriptor(image: &Image<'_>, weights: &Weights) -> Result<Descriptor, Co
     if image.len() != width * height || width < 3 || height < 3 {
         return Err(ContrastError::SizeMismatch {
             pixels: image.len(),
-            weights: weights.weight().len(),
+            weights: weights.packed_weight.len(),
             sky: weights.sky.len(),
         });
     }
@@ -1364,9 +1367,9 @@ mod tests {
         let range = vec![50.0f32; w * h];
         let weights = Weights::new(w, h, &ones, &range, &sky, 0.5).unwrap();
         // Not on the border, not next to the sky.
-        assert_eq!(weights.weight()[11 * w + 5], 1.0);
-        assert_eq!(weights.weight()[10 * w + 5], 0.0);
-        assert_eq!(weights.weight()[20 * w], 0.0);
+        assert_eq!(weights.weight(11 * w + 5), 1.0);
+        assert_eq!(weights.weight(10 * w + 5), 0.0);
+        assert_eq!(weights.weight(20 * w), 0.0);
         let a = descriptor(&Image::linear(&img), &weights).unwrap();
         // A ramp of 2 grey levels per pixel under a sky of 100.
         assert!((a.m - 0.02).abs() < 1e-9, "{}", a.m);

@@ -66,16 +66,8 @@ pub(super) fn weighted_energy_sums<const AVX: bool>(
         // SAFETY: `AVX` is true only where the CPU has AVX2 (module documentation).
         lanes = unsafe { weighted_energy_lanes_avx2(up, row, down, &weight[1..whole + 1]) };
     }
-    // The energies the lanes need (all of them in the portable version, the tail's in the
-    // AVX2 one), as `row_energy` computes them.
-    let from = if AVX { whole } else { 0 };
-    row_energy(
-        &up[from..],
-        &row[from..],
-        &down[from..],
-        &mut scratch[from..],
-    );
     if !AVX {
+        row_energy(up, row, down, scratch);
         let w16 = arrays::<_, LANES>(&weight[1..whole + 1]);
         let e16 = arrays::<_, LANES>(&scratch[1..whole + 1]);
         let v16 = arrays::<_, LANES>(&row[1..whole + 1]);
@@ -87,13 +79,33 @@ pub(super) fn weighted_energy_sums<const AVX: bool>(
             }
         }
     }
-    let mut out = lanes.map(|lane| lane.iter().map(|&x| f64::from(x)).sum::<f64>());
-    for x in whole + 1..n - 1 {
-        let w = f32::from(weight[x]);
-        out[0] += f64::from(w * scratch[x]);
-        out[1] += f64::from(w * row[x]);
+    let out = lanes.map(|lane| lane.iter().map(|&x| f64::from(x)).sum::<f64>());
+    add_tail(
+        out,
+        [&up[whole..], &row[whole..], &down[whole..]],
+        &weight[whole..],
+    )
+}
+
+/// `sums` plus the terms of [`weighted_energy_sums`] of a row's tail, the pixels after its
+/// last whole group of [`LANES`]: the rows and weights from that group's end (x = whole) on,
+/// fewer than [`LANES`] + 2 values, their energies as [`row_energy`] computes them.
+fn add_tail(mut sums: [f64; 2], rows: [&[f32]; 3], weight: &[u16]) -> [f64; 2] {
+    let [up, row, down] = rows;
+    let mut energy = [0.0f32; LANES + 2];
+    let energy = &mut energy[..row.len()];
+    row_energy(up, row, down, energy);
+    let inner = 1..row.len() - 1;
+    for ((&k, &e), &v) in weight[inner.clone()]
+        .iter()
+        .zip(&energy[inner.clone()])
+        .zip(&row[inner])
+    {
+        let w = f32::from(k);
+        sums[0] += f64::from(w * e);
+        sums[1] += f64::from(w * v);
     }
-    out
+    sums
 }
 
 /// The lanes of [`weighted_energy_sums`] in AVX2 registers, for the `weight.len()` (a multiple
@@ -150,7 +162,7 @@ unsafe fn weighted_energy_lanes_avx2(
 /// AVX2's 16-bit integer lanes, straight from the decoded bytes: the Sobel sums are exact in
 /// 16 bits (at most 4 · 255) and gx² + gy² in 32 (`vpmaddwd`), so the energies are those of
 /// the f32 rows to the bit, and so are the sums (the same products added to the same lanes in
-/// the same order, the tail as [`row_energy`] computes it); about half the instructions, and
+/// the same order, the tail by [`add_tail`]); about half the instructions, and
 /// no f32 copy of the rows.
 ///
 /// # Safety
@@ -162,19 +174,16 @@ pub(super) unsafe fn weighted_energy_sums_u8(rows: [&[u8]; 3], weight: &[u16]) -
     let whole = (n - 2) - (n - 2) % LANES;
     // SAFETY: the caller's CPU has AVX2.
     let lanes = unsafe { weighted_energy_lanes_u8_avx2(rows, &weight[1..whole + 1]) };
-    let mut out = lanes.map(|lane| lane.iter().map(|&x| f64::from(x)).sum::<f64>());
-    let [up, row, down] = rows.map(|r| move |x: usize| f32::from(r[x]));
-    for (x, &k) in weight.iter().enumerate().take(n - 1).skip(whole + 1) {
-        let gx = (up(x + 1) + 2.0 * row(x + 1) + down(x + 1))
-            - (up(x - 1) + 2.0 * row(x - 1) + down(x - 1));
-        let gy =
-            (down(x - 1) + 2.0 * down(x) + down(x + 1)) - (up(x - 1) + 2.0 * up(x) + up(x + 1));
-        let e = (gx * gx + gy * gy) * (1.0 / 64.0);
-        let w = f32::from(k);
-        out[0] += f64::from(w * e);
-        out[1] += f64::from(w * row(x));
+    let out = lanes.map(|lane| lane.iter().map(|&x| f64::from(x)).sum::<f64>());
+    // The tail's few levels as f32 values, for `add_tail`.
+    let tail = n - whole;
+    let mut values = [[0.0f32; LANES + 2]; 3];
+    for (v, r) in values.iter_mut().zip(rows) {
+        for (v, &level) in v.iter_mut().zip(&r[whole..]) {
+            *v = f32::from(level);
+        }
     }
-    out
+    add_tail(out, values.each_ref().map(|v| &v[..tail]), &weight[whole..])
 }
 
 /// The lanes of [`weighted_energy_sums_u8`] in AVX2 registers, for the `weight.len()` (a
