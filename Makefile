@@ -104,9 +104,10 @@ bench-estimate: deps
 # The paper's Table 1 on a simulated series of the bundled site (4 clear days every 15 min and
 # 150 fog and haze images from 50 m to 20 km, 640×360): scene, depth, Lambertian map (eq. 26's
 # sinusoid, as the paper), then every model with labelled calibration (fit on V ≤ 1000 m, as
-# the paper) and with fog-free calibration; prints one Table-1 row per run.
+# the paper) and with fog-free calibration (all but fitted, which needs labels); prints one
+# Table-1 row per run.
 TABLE1_DIR ?= out/table1
-TABLE1_MODELS := exponential uniform histogram pixelwise
+TABLE1_MODELS := fitted exponential uniform histogram pixelwise
 table1: deps
 	$(CARGO) build --release --locked
 	$(SITECAST) synth series --site $(SITE) --out $(TABLE1_DIR)/series --downscale 2 -q
@@ -119,6 +120,7 @@ table1: deps
 	  --profile sinusoid --sky-mask $(TABLE1_DIR)/depth/sky.png --out $(TABLE1_DIR)/lambertian.tif -q
 	@set -e; S="$(TABLE1_DIR)/series"; \
 	for mode in labelled fog-free; do for model in $(TABLE1_MODELS); do \
+	  if [ $$mode = fog-free ] && [ $$model = fitted ]; then continue; fi; \
 	  run="$$mode-$$model"; extra=""; \
 	  if [ $$mode = labelled ]; then extra="--fit-max-visibility 1000"; fi; \
 	  if [ $$mode = labelled ] && [ $$model = exponential ]; then extra="$$extra --fit-eta"; fi; \
@@ -129,7 +131,7 @@ table1: deps
 	    --index $$S/index.csv --out $(TABLE1_DIR)/$$run.csv -q > /dev/null; \
 	  $(SITECAST) visibility evaluate $(TABLE1_DIR)/$$run.csv --index $$S/index.csv --images $$S/images \
 	    --model $(TABLE1_DIR)/$$run.json --label "$$mode $$model" --out $(TABLE1_DIR)/$$run-eval \
-	    | if [ "$$run" = labelled-exponential ]; then sed -n 1,3p; else sed -n 3p; fi; \
+	    | if [ "$$run" = labelled-fitted ]; then sed -n 1,3p; else sed -n 3p; fi; \
 	done; done; \
 	echo '| paper, "Our method" | 9.0 % | 10.5 % | 28.5 % | 55.8 % | 55.3 % |'
 

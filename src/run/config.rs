@@ -153,6 +153,24 @@ pub struct VisibilitySection {
     pub lambertian_threshold: Value<f64>,
     pub sky_region: Value<[u32; 4]>,
     pub gamma: Value<f64>,
+    pub scale: Value<ScaleKey>,
+}
+
+/// `scale = "auto"` or a block size, `scale = 4`.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+pub enum ScaleKey {
+    Size(u32),
+    Word(String),
+}
+
+impl std::fmt::Display for ScaleKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ScaleKey::Size(n) => write!(f, "{n}"),
+            ScaleKey::Word(w) => f.write_str(w),
+        }
+    }
 }
 
 /// Why `site.toml` cannot be used; always names the file, and the key and line where there is

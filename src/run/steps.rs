@@ -518,6 +518,7 @@ fn plan_visibility(
         .opt("--model", "model", &v.model)
         .switch("--fit-eta", "fit_eta", &v.fit_eta)
         .switch("--fit-truncation", "fit_truncation", &v.fit_truncation)
+        .opt("--scale", "scale", &v.scale)
         .opt(
             "--fit-max-visibility",
             "fit_max_visibility",

@@ -6,12 +6,16 @@ use std::path::{Path, PathBuf};
 use clap::{Args, ValueEnum};
 use rayon::prelude::*;
 use sitecast_camera::CameraFile;
-use sitecast_visibility::calibration::{calibrate_fog_free, calibrate_labelled_with, Labelled};
+use sitecast_visibility::calibration::{
+    calibrate_fog_free, calibrate_labelled_distribution, calibrate_labelled_with, Calibration,
+    Labelled,
+};
+use sitecast_visibility::contrast::scale::{scale_maps, scales_for, SCALES};
 use sitecast_visibility::contrast::{Descriptor, Saturation, SeriesCheck, Weights};
 use sitecast_visibility::measure::{
     detect_series_saturation, measure, measure_with_gradient, read_lambertian, DepthInputs,
 };
-use sitecast_visibility::model::{DepthModel, KOSCHMIEDER};
+use sitecast_visibility::model::{DepthModel, KOSCHMIEDER, V_MIN_M};
 use sitecast_visibility::model_file::{CalibrationMode, ModelFile, ModelInputs};
 use sitecast_visibility::series::{SeriesIndex, SeriesRow};
 
@@ -48,12 +52,19 @@ pub struct CalibrateArgs {
     /// labelled: fit on ground truth; fog-free: clear-sky images and the 3D model only.
     #[arg(long, value_enum, default_value_t = Mode::Labelled)]
     mode: Mode,
-    /// The depth distribution ψ: pixelwise (each weighted pixel's own depth and contrast; the
-    /// default, as the gradient-energy descriptor weighs pixels by their squared contrast,
-    /// which no depth histogram of all pixels describes), or the paper's exponential fit of
-    /// the depth map, uniform, or histogram.
-    #[arg(long, value_enum, default_value_t = Kind::Pixelwise)]
-    model: Kind,
+    /// The depth distribution ψ. fitted (labelled mode's default): the scene's contrast by
+    /// depth fitted to the labelled images themselves (non-negative masses on log-spaced
+    /// depths), whatever the depth and Lambertian maps say. pixelwise (fog-free mode's
+    /// default): each weighted pixel's own depth and contrast, as the gradient-energy
+    /// descriptor weighs pixels by their squared contrast, which no depth histogram of all
+    /// pixels describes. Or the paper's exponential fit of the depth map, uniform, histogram.
+    #[arg(long, value_enum)]
+    model: Option<Kind>,
+    /// The descriptor's scale: images averaged over blocks of N × N pixels first (1, 2 or
+    /// 4), or auto: each is calibrated and the one whose model spans the widest range of V
+    /// (from the noise floor's bound to the measurable limit) is kept. Recorded in model.json.
+    #[arg(long, value_parser = parse_scale, default_value = "auto")]
+    scale: ScaleChoice,
     /// Fit η of the exponential model too (labelled mode), instead of the depth map's fit.
     #[arg(long)]
     fit_eta: bool,
@@ -98,8 +109,9 @@ enum Mode {
     FogFree,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
 enum Kind {
+    Fitted,
     Exponential,
     Uniform,
     Histogram,
@@ -109,11 +121,29 @@ enum Kind {
 impl Kind {
     fn name(self) -> &'static str {
         match self {
+            Kind::Fitted => "fitted",
             Kind::Exponential => "exponential",
             Kind::Uniform => "uniform",
             Kind::Histogram => "histogram",
             Kind::Pixelwise => "pixelwise",
         }
+    }
+}
+
+/// `--scale`: one block size, or the best of [`SCALES`].
+#[derive(Clone, Copy)]
+enum ScaleChoice {
+    Auto,
+    Fixed(usize),
+}
+
+fn parse_scale(s: &str) -> Result<ScaleChoice, String> {
+    match s.trim() {
+        "auto" => Ok(ScaleChoice::Auto),
+        n => match n.parse::<usize>() {
+            Ok(v) if SCALES.contains(&v) => Ok(ScaleChoice::Fixed(v)),
+            _ => Err(format!("'{s}': expected auto or one of {SCALES:?}")),
+        },
     }
 }
 
@@ -133,43 +163,87 @@ fn parse_region(s: &str) -> Result<[usize; 4], String> {
     <[usize; 4]>::try_from(v).map_err(|_| format!("'{s}': expected four numbers X0,Y0,X1,Y1"))
 }
 
-/// The camera's weights: depth folder, Lambertian map, threshold, where A∞ is measured, and
-/// the saturation level (an encoded grey level, fraction of full scale, whatever the gamma;
-/// detected per image, at full scale only, without one).
-pub fn load_weights(
-    depth_dir: &Path,
-    lambertian: &Path,
-    threshold: f32,
-    sky_region: Option<[usize; 4]>,
-    saturation: Option<f32>,
-) -> Result<(DepthInputs, Weights), Failure> {
-    let depth = DepthInputs::read(depth_dir).map_err(Failure::bad_input)?;
-    let r = read_lambertian(lambertian, depth.width, depth.height).map_err(Failure::bad_input)?;
-    let weights = Weights::new(
-        depth.width,
-        depth.height,
-        &r,
-        &depth.range,
-        &depth.sky,
-        threshold,
-    )
-    .map_err(|e| {
-        Failure::usage(format!(
-            "cannot weight the contrast with '{}' and '{}': {e}",
-            lambertian.display(),
-            depth_dir.display()
-        ))
-    })?;
-    let weights = match sky_region {
-        Some(region) => weights.with_sky_region(region).map_err(|_| {
+/// What the descriptor's weights are made of: the depth folder and the Lambertian map.
+pub struct WeightInputs {
+    /// The depth folder's contents.
+    pub depth: DepthInputs,
+    /// The Lambertian confidence per pixel.
+    lambertian: Vec<f32>,
+    lambertian_path: PathBuf,
+}
+
+impl WeightInputs {
+    /// Reads the depth folder and the Lambertian map (checked against its size).
+    pub fn read(depth_dir: &Path, lambertian: &Path) -> Result<WeightInputs, Failure> {
+        let depth = DepthInputs::read(depth_dir).map_err(Failure::bad_input)?;
+        let r =
+            read_lambertian(lambertian, depth.width, depth.height).map_err(Failure::bad_input)?;
+        Ok(WeightInputs {
+            depth,
+            lambertian: r,
+            lambertian_path: lambertian.to_path_buf(),
+        })
+    }
+
+    /// The range per pixel of the descriptor's grid at `scale`, metres.
+    fn range_at(&self, scale: usize) -> Vec<f32> {
+        let d = &self.depth;
+        if scale == 1 {
+            return d.range.clone();
+        }
+        scale_maps(d.width, d.height, scale, &self.lambertian, &d.range, &d.sky).range
+    }
+
+    /// The camera's weights at the descriptor's `scale`: Lambertian threshold, where A∞ is
+    /// measured, and the saturation level (an encoded grey level, fraction of full scale,
+    /// whatever the gamma; detected per image, at full scale only, without one).
+    pub fn weights(
+        &self,
+        threshold: f32,
+        sky_region: Option<[usize; 4]>,
+        saturation: Option<f32>,
+        scale: usize,
+    ) -> Result<Weights, Failure> {
+        let depth = &self.depth;
+        let weights = Weights::at_scale(
+            depth.width,
+            depth.height,
+            &self.lambertian,
+            &depth.range,
+            &depth.sky,
+            threshold,
+            scale,
+        )
+        .map_err(|e| {
             Failure::usage(format!(
-                "--sky-region {region:?}: must be a non-empty rectangle inside the {} × {} image",
-                depth.width, depth.height
+                "cannot weight the contrast with '{}' and '{}'{}: {e}",
+                self.lambertian_path.display(),
+                depth.dir.display(),
+                if scale > 1 {
+                    format!(" at scale {scale}")
+                } else {
+                    String::new()
+                }
             ))
-        })?,
-        None => weights,
-    };
-    Ok((depth, with_saturation(weights, saturation)))
+        })?;
+        let weights = match sky_region {
+            Some(region) => weights.with_sky_region(region).map_err(|_| {
+                Failure::usage(format!(
+                    "--sky-region {region:?}: must be a non-empty rectangle inside the {} × {} \
+                     image{}",
+                    depth.width,
+                    depth.height,
+                    if scale > 1 {
+                        format!(", at least {scale} × {scale} pixels (the descriptor's scale)")
+                    } else {
+                        String::new()
+                    }
+                ))
+            })?,
+            None => weights,
+        };
+        Ok(with_saturation(weights, saturation))
+    }
 }
 
 /// The weights with a saturation level (a fraction of full scale as the images store it),
@@ -204,13 +278,13 @@ const PRIOR_CLEAR_IMAGES: usize = 64;
 fn pixel_masses(
     sources: &[(&SeriesRow, f64)],
     clear: &[(&SeriesRow, f64)],
-    depth: &DepthInputs,
+    range: &[f32],
     weights: &Weights,
     gamma: f32,
     ui: &Ui,
 ) -> Vec<f64> {
     let n = weights.weights().len();
-    let (ea, aa) = fold_pixel_energies(sources, depth, weights, gamma, ui);
+    let (ea, aa) = fold_pixel_energies(sources, range, weights, gamma, ui);
     let w = |i: usize| f64::from(weights.weight(i));
     let determined: Vec<usize> = (0..n).filter(|&i| w(i) > 0.0 && aa[i] >= 1.0).collect();
     let fitted = |i: usize| ea[i] / aa[i];
@@ -224,7 +298,7 @@ fn pixel_masses(
     } else {
         let step = clear.len().div_ceil(PRIOR_CLEAR_IMAGES).max(1);
         let sample: Vec<(&SeriesRow, f64)> = clear.iter().step_by(step).copied().collect();
-        let (ec, ac) = fold_pixel_energies(&sample, depth, weights, gamma, ui);
+        let (ec, ac) = fold_pixel_energies(&sample, range, weights, gamma, ui);
         let clear_energy: Vec<f64> = (0..n)
             .map(|i| {
                 if ac[i] > 0.0 {
@@ -256,7 +330,7 @@ fn pixel_masses(
 /// memory does not grow with their number.
 fn fold_pixel_energies(
     sources: &[(&SeriesRow, f64)],
-    depth: &DepthInputs,
+    range: &[f32],
     weights: &Weights,
     gamma: f32,
     ui: &Ui,
@@ -284,7 +358,7 @@ fn fold_pixel_energies(
             let floor2 = d.noise_floor * d.noise_floor;
             for i in 0..n {
                 if weights.weight(i) > 0.0 {
-                    let a = (-2.0 * KOSCHMIEDER * f64::from(depth.range[i]) / v).exp();
+                    let a = (-2.0 * KOSCHMIEDER * f64::from(range[i]) / v).exp();
                     ea[i] += (f64::from(g[i]) - floor2) * a;
                     aa[i] += a * a;
                 }
@@ -344,14 +418,16 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
             }
         }
     }
+    let kind = args.model.unwrap_or(match args.mode {
+        Mode::Labelled => Kind::Fitted,
+        Mode::FogFree => Kind::Pixelwise,
+    });
+    if kind == Kind::Fitted && matches!(args.mode, Mode::FogFree) {
+        return Err(fitted_needs_labels());
+    }
     let camera = CameraFile::read(&args.camera).map_err(Failure::bad_input)?;
-    let (depth, weights) = load_weights(
-        &args.depth,
-        &args.lambertian,
-        args.lambertian_threshold,
-        args.sky_region,
-        args.saturation,
-    )?;
+    let inputs = WeightInputs::read(&args.depth, &args.lambertian)?;
+    let depth = &inputs.depth;
     if (
         camera.model.width() as usize,
         camera.model.height() as usize,
@@ -382,7 +458,6 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         }
         level
     });
-    let weights = with_saturation(weights, saturation);
     let is_clear = |r: &SeriesRow| match r.clear_sky {
         Some(c) => c,
         None => r
@@ -412,94 +487,71 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
             CLEAR_SKY_MIN_VISIBILITY_M,
         )));
     }
-
-    // ψ; for the pixel-wise model, each pixel's own contrast at V = ∞: from the clear-sky
-    // images (fog-free), or fitted on the labelled images (labelled).
-    let depth_model = if matches!(args.model, Kind::Pixelwise) {
-        let sources: Vec<(&SeriesRow, f64)> = match args.mode {
-            Mode::FogFree => clear
-                .iter()
-                .map(|r| (*r, r.visibility_m.unwrap_or(clear_visibility)))
-                .collect(),
-            Mode::Labelled => series
-                .rows
-                .iter()
-                .filter_map(|r| r.visibility_m.map(|v| (r, v)))
-                .filter(|(_, v)| args.fit_max_visibility.is_none_or(|m| *v <= m))
-                .collect(),
-        };
-        // Labelled: the clear-sky images of the index (or of --clear-index) give the prior of
-        // the pixels the fitted images cannot see.
-        let prior_rows: Vec<(&SeriesRow, f64)> = match args.mode {
-            Mode::FogFree => Vec::new(),
-            Mode::Labelled => clear_rows
-                .iter()
-                .map(|r| (*r, r.visibility_m.unwrap_or(clear_visibility)))
-                .collect(),
-        };
-        let mass = pixel_masses(&sources, &prior_rows, &depth, &weights, args.gamma, ui);
-        DepthModel::pixelwise(&depth.range, &mass).ok_or_else(|| {
-            Failure::usage("no weighted pixel has any contrast: the pixel-wise model is empty")
-        })?
-    } else {
-        depth
-            .depth_model(args.model.name())
-            .map_err(Failure::bad_input)?
+    let labelled: Vec<&SeriesRow> = series
+        .rows
+        .iter()
+        .filter(|r| r.visibility_m.is_some())
+        .collect();
+    if matches!(args.mode, Mode::Labelled) && labelled.is_empty() {
+        return Err(Failure::usage(format!(
+            "index '{}' has no visibility_m column or value: labelled calibration needs ground truth \
+             (or use --mode fog-free)",
+            args.index.display()
+        )));
+    }
+    let job = Job {
+        args: &args,
+        kind,
+        inputs: &inputs,
+        saturation,
+        labelled: &labelled,
+        clear: &clear,
+        clear_rows: &clear_rows,
+        clear_visibility,
     };
 
-    let calibration = match args.mode {
-        Mode::Labelled => {
-            let labelled: Vec<&SeriesRow> = series.rows.iter().filter(|r| r.visibility_m.is_some()).collect();
-            if labelled.is_empty() {
-                return Err(Failure::usage(format!(
-                    "index '{}' has no visibility_m column or value: labelled calibration needs ground truth \
-                     (or use --mode fog-free)",
-                    args.index.display()
-                )));
+    let scales = match args.scale {
+        ScaleChoice::Fixed(s) => vec![s],
+        ScaleChoice::Auto => scales_for(depth.width),
+    };
+    let mut best: Option<(f64, usize, Calibration, usize)> = None;
+    for &scale in &scales {
+        let (calibration, weighted, floor) = match job.at_scale(scale, ui) {
+            Ok(x) => x,
+            Err(e) if scales.len() > 1 => {
+                tracing::warn!("scale {scale} left out: {e}");
+                continue;
             }
-            let bar = ui.bar(labelled.len() as u64, "measuring");
-            let measured: Vec<(Labelled, Descriptor)> = labelled
-                .par_iter()
-                .filter_map(|r| {
-                    let m = measure(&r.path, &weights, args.gamma);
-                    bar.inc(1);
-                    match m {
-                        Ok(d) => Some((
-                            Labelled {
-                                visibility_m: r.visibility_m.unwrap_or(f64::NAN),
-                                scene_contrast: d.scene_contrast(),
-                            },
-                            d,
-                        )),
-                        Err(e) => {
-                            tracing::warn!("image skipped: {e}");
-                            None
-                        }
-                    }
-                })
-                .collect();
-            bar.finish_and_clear();
-            warn_about_sky(measured.iter().map(|(_, d)| d));
-            let samples: Vec<Labelled> = measured.iter().map(|(s, _)| *s).collect();
-            calibrate_labelled_with(depth_model, &samples, args.fit_eta, args.fit_truncation, args.fit_max_visibility)
+            Err(e) => return Err(e),
+        };
+        let model = &calibration.model;
+        let (low, high) = (
+            model.estimate(0.0, floor).bound_m.unwrap_or(V_MIN_M),
+            model.measurable_limit_m(),
+        );
+        let span = high / low;
+        if scales.len() > 1 {
+            println!(
+                "scale {scale}: {} model on {} images, relative σ {:.3}, measurable from {low:.0} m \
+                 (noise floor) to {high:.0} m",
+                model.depth.name(),
+                calibration.images_used,
+                model.relative_sigma
+            );
         }
-        Mode::FogFree => {
-            let measured: Vec<Descriptor> = clear
-                .par_iter()
-                .filter_map(|r| match measure(&r.path, &weights, args.gamma) {
-                    Ok(d) => Some(d),
-                    Err(e) => {
-                        tracing::warn!("clear-sky image skipped: {e}");
-                        None
-                    }
-                })
-                .collect();
-            warn_about_sky(measured.iter());
-            let contrasts: Vec<f64> = measured.iter().map(Descriptor::scene_contrast).collect();
-            calibrate_fog_free(depth_model, &contrasts, clear_visibility)
+        if best.as_ref().is_none_or(|b| span > b.0) {
+            best = Some((span, scale, calibration, weighted));
         }
     }
-    .map_err(|e| Failure::usage(format!("cannot calibrate on '{}': {e}", args.index.display())))?;
+    let Some((_, scale, calibration, weighted_pixels)) = best else {
+        return Err(Failure::usage(format!(
+            "cannot calibrate on '{}' at any scale of {scales:?} (see the warnings above)",
+            args.index.display()
+        )));
+    };
+    if scales.len() > 1 {
+        println!("scale {scale} kept: its model spans the widest range of visibility");
+    }
 
     let absolute = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
     let file = ModelFile {
@@ -513,7 +565,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         fit_max_visibility_m: args.fit_max_visibility,
         clear_visibility_m: needs_clear.then_some(clear_visibility),
         image_size: [depth.width, depth.height],
-        weighted_pixels: weights.weights().filter(|&w| w > 0.0).count(),
+        weighted_pixels,
         inputs: ModelInputs {
             depth: absolute(&args.depth),
             lambertian: absolute(&args.lambertian),
@@ -521,6 +573,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
             gamma: args.gamma,
             saturation,
             sky_region: args.sky_region,
+            scale,
             images: absolute(&args.images),
             index: absolute(&args.index),
         },
@@ -528,7 +581,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
     file.write(&args.out).map_err(Failure::failed)?;
     let c = &file.calibration;
     println!(
-        "{} model, {} calibration on {} images ({} left out): Δρ̄ = {:.4} (±{:.1} %), relative σ {:.3}, measurable up to {:.0} m",
+        "{} model, {} calibration on {} images ({} left out), scale {scale}: Δρ̄ = {:.4} (±{:.1} %), relative σ {:.3}, measurable up to {:.0} m",
         c.model.depth.name(),
         match file.mode {
             CalibrationMode::Labelled => "labelled",
@@ -549,4 +602,140 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
     }
     println!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// One calibration's inputs, shared by the scales it is tried at.
+struct Job<'a> {
+    args: &'a CalibrateArgs,
+    kind: Kind,
+    inputs: &'a WeightInputs,
+    saturation: Option<f32>,
+    labelled: &'a [&'a SeriesRow],
+    clear: &'a [&'a SeriesRow],
+    clear_rows: &'a [&'a SeriesRow],
+    clear_visibility: f64,
+}
+
+impl Job<'_> {
+    /// The calibration at one descriptor scale, the weighted pixels there, and the median
+    /// noise floor of the images it measured.
+    fn at_scale(&self, scale: usize, ui: &Ui) -> Result<(Calibration, usize, f64), Failure> {
+        let args = self.args;
+        let weights = self.inputs.weights(
+            args.lambertian_threshold,
+            args.sky_region,
+            self.saturation,
+            scale,
+        )?;
+        // ψ; for the pixel-wise model, each pixel's own contrast at V = ∞: from the clear-sky
+        // images (fog-free), or fitted on the labelled images (labelled).
+        let depth_model = match self.kind {
+            Kind::Fitted => None,
+            Kind::Pixelwise => {
+                let cv = self.clear_visibility;
+                let sources: Vec<(&SeriesRow, f64)> = match args.mode {
+                    Mode::FogFree => with_visibility(self.clear, cv),
+                    Mode::Labelled => with_visibility(self.labelled, cv)
+                        .into_iter()
+                        .filter(|(_, v)| args.fit_max_visibility.is_none_or(|m| *v <= m))
+                        .collect(),
+                };
+                // Labelled: the clear-sky images of the index (or of --clear-index) give the
+                // prior of the pixels the fitted images cannot see.
+                let prior_rows: Vec<(&SeriesRow, f64)> = match args.mode {
+                    Mode::FogFree => Vec::new(),
+                    Mode::Labelled => with_visibility(self.clear_rows, cv),
+                };
+                let range = self.inputs.range_at(scale);
+                let mass = pixel_masses(&sources, &prior_rows, &range, &weights, args.gamma, ui);
+                Some(DepthModel::pixelwise(&range, &mass).ok_or_else(|| {
+                    Failure::usage(
+                        "no weighted pixel has any contrast: the pixel-wise model is empty",
+                    )
+                })?)
+            }
+            kind => Some(
+                self.inputs
+                    .depth
+                    .depth_model(kind.name())
+                    .map_err(Failure::bad_input)?,
+            ),
+        };
+        let rows = match args.mode {
+            Mode::Labelled => self.labelled,
+            Mode::FogFree => self.clear,
+        };
+        let bar = ui.bar(rows.len() as u64, "measuring");
+        let measured: Vec<(Labelled, Descriptor)> = rows
+            .par_iter()
+            .filter_map(|r| {
+                let m = measure(&r.path, &weights, args.gamma);
+                bar.inc(1);
+                match m {
+                    Ok(d) => Some((
+                        Labelled {
+                            visibility_m: r.visibility_m.unwrap_or(f64::NAN),
+                            scene_contrast: d.scene_contrast(),
+                        },
+                        d,
+                    )),
+                    Err(e) => {
+                        tracing::warn!("image skipped: {e}");
+                        None
+                    }
+                }
+            })
+            .collect();
+        bar.finish_and_clear();
+        warn_about_sky(measured.iter().map(|(_, d)| d));
+        let samples: Vec<Labelled> = measured.iter().map(|(s, _)| *s).collect();
+        let calibration = match (args.mode, depth_model) {
+            (Mode::Labelled, None) => {
+                // The scene ends at its farthest weighted pixel.
+                let range = self.inputs.range_at(scale);
+                let farthest = (0..range.len())
+                    .filter(|&i| weights.weight(i) > 0.0 && range[i].is_finite())
+                    .map(|i| f64::from(range[i]))
+                    .fold(None, |a: Option<f64>, d| Some(a.map_or(d, |a| a.max(d))));
+                calibrate_labelled_distribution(&samples, args.fit_max_visibility, farthest)
+            }
+            (Mode::Labelled, Some(depth_model)) => calibrate_labelled_with(
+                depth_model,
+                &samples,
+                args.fit_eta,
+                args.fit_truncation,
+                args.fit_max_visibility,
+            ),
+            (Mode::FogFree, None) => return Err(fitted_needs_labels()),
+            (Mode::FogFree, Some(depth_model)) => {
+                let contrasts: Vec<f64> = samples.iter().map(|s| s.scene_contrast).collect();
+                calibrate_fog_free(depth_model, &contrasts, self.clear_visibility)
+            }
+        }
+        .map_err(|e| {
+            Failure::usage(format!(
+                "cannot calibrate on '{}': {e}",
+                args.index.display()
+            ))
+        })?;
+        let mut floors: Vec<f64> = measured.iter().map(|(_, d)| d.noise_floor).collect();
+        floors.sort_by(f64::total_cmp);
+        let floor = floors.get(floors.len() / 2).copied().unwrap_or(0.0);
+        let weighted = weights.weights().filter(|&w| w > 0.0).count();
+        Ok((calibration, weighted, floor))
+    }
+}
+
+/// Rows with their visibility, `default` where the index gives none.
+fn with_visibility<'r>(rows: &[&'r SeriesRow], default: f64) -> Vec<(&'r SeriesRow, f64)> {
+    rows.iter()
+        .map(|r| (*r, r.visibility_m.unwrap_or(default)))
+        .collect()
+}
+
+fn fitted_needs_labels() -> Failure {
+    Failure::usage(
+        "--model fitted is fitted to labelled images: use it with --mode labelled, or choose \
+         pixelwise (the default), exponential, uniform or histogram for fog-free",
+    )
 }

@@ -11,7 +11,7 @@ use sitecast_visibility::model::Flag;
 use sitecast_visibility::model_file::ModelFile;
 use sitecast_visibility::time::format_time;
 
-use super::calibrate::{load_weights, read_series};
+use super::calibrate::{read_series, WeightInputs};
 use crate::failure::Failure;
 use crate::progress::Ui;
 
@@ -51,12 +51,11 @@ pub struct EstimateArgs {
 pub fn run(args: EstimateArgs, ui: &Ui) -> Result<(), Failure> {
     let model_file = ModelFile::read(&args.model).map_err(Failure::bad_input)?;
     let inputs = &model_file.inputs;
-    let (_, weights) = load_weights(
-        &inputs.depth,
-        &inputs.lambertian,
+    let weights = WeightInputs::read(&inputs.depth, &inputs.lambertian)?.weights(
         inputs.lambertian_threshold,
         inputs.sky_region,
         inputs.saturation,
+        inputs.scale,
     )?;
     let series = read_series(&args.index, &args.images)?;
     let model = &model_file.calibration.model;

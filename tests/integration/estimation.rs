@@ -279,6 +279,63 @@ fn issue7_calibrate_estimate_evaluate_on_a_koschmieder_series() {
     assert!(tables.iter().all(|(_, _, t)| t[0].0 > 5 && t[4].0 > t[1].0));
 }
 
+/// Issue 14: by default the labelled calibration fits the contrast by depth to the images
+/// and chooses the descriptor's scale, both recorded in model.json and applied by
+/// `estimate`; a scale it does not offer, or the fitted model without labels, is bad input.
+#[test]
+fn issue_14_the_default_calibration_fits_the_contrast_by_depth_at_a_chosen_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    let (images, index, depth, lambertian) = series(dir.path(), 60);
+    let calibrate = |extra: &[&str], out: &Path| {
+        let extra: Vec<&str> = ["--fit-max-visibility", "1000"]
+            .into_iter()
+            .chain(extra.iter().copied())
+            .collect();
+        calibrate_series(&images, &index, &depth, &lambertian, out, &extra)
+    };
+    let model = dir.path().join("model.json");
+    let out = calibrate(&[], &model);
+    assert_success(&out);
+    assert!(
+        stdout(&out).contains("kept: its model spans"),
+        "{}",
+        stdout(&out)
+    );
+    let file = json(&model);
+    assert_eq!(file["calibration"]["model"]["depth"]["kind"], "fitted");
+    let scale = file["inputs"]["scale"].as_u64().unwrap();
+    assert!([1, 2, 4].contains(&scale), "{scale}");
+    let estimates = dir.path().join("estimates.csv");
+    assert_success(&estimate(&model, &images, &index, &estimates));
+    let eval = dir.path().join("eval");
+    assert_success(&sitecast!(
+        "visibility",
+        "evaluate",
+        &estimates,
+        "--index",
+        &index,
+        "--images",
+        &images,
+        "--out",
+        &eval
+    ));
+    // The simulator's exact physics: a few per cent below 1 km, as the pixel-wise model.
+    let cells = table(&eval);
+    assert!(cells[1].1 < 0.08, "fitted 0–1000 m: {cells:?}");
+    let fixed = dir.path().join("fixed.json");
+    assert_success(&calibrate(&["--scale", "2"], &fixed));
+    assert_eq!(json(&fixed)["inputs"]["scale"], 2);
+    assert_bad_input(&calibrate(&["--scale", "3"], &dir.path().join("bad.json")));
+    assert_bad_input(&calibrate_series(
+        &images,
+        &index,
+        &depth,
+        &lambertian,
+        &dir.path().join("bad.json"),
+        &["--mode", "fog-free", "--model", "fitted"],
+    ));
+}
+
 /// The simulator's series of the fixture site, its Lambertian map scored against the
 /// simulator's truth (issue 6), then the labelled pixel-wise model evaluated (issue 7).
 #[test]
@@ -414,8 +471,10 @@ fn issue_14_flagged_estimates_name_their_bound_and_table1_is_made_three_ways() {
         grey.save(&path).unwrap();
     }
     let model = dir.path().join("model.json");
+    // The pixel-wise model, whose measurable limit is below the clear-sky images' V, so that
+    // both flags occur (the fitted model of 20 fog images measures them).
     let calibrate = |extra: &[&str]| {
-        let extra: Vec<&str> = ["--fit-max-visibility", "1000"]
+        let extra: Vec<&str> = ["--fit-max-visibility", "1000", "--model", "pixelwise"]
             .into_iter()
             .chain(extra.iter().copied())
             .collect();

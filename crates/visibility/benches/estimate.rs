@@ -9,7 +9,9 @@
 //! `SITECAST_ESTIMATE_IMAGES` (default 48) images — a sky band over procedural ground with a
 //! building grid and noise — are written once into `$TMPDIR/sitecast_estimate_bench_<N>/`; each
 //! pass over them is timed `SITECAST_ESTIMATE_REPEATS` times (default 5), alternating decoding
-//! and estimation, and the median ratio is printed. Criterion then times both over 8 images.
+//! and estimation, and the median ratio is printed, at each descriptor scale (images averaged
+//! over 1², 2² and 4² pixel blocks first: `--scale`). Criterion then times both over 8 images
+//! at full scale.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -17,6 +19,7 @@ use std::time::Instant;
 use criterion::{criterion_group, criterion_main, Criterion};
 use image::codecs::jpeg::JpegEncoder;
 use rayon::prelude::*;
+use sitecast_visibility::contrast::scale::SCALES;
 use sitecast_visibility::contrast::{descriptor, detect_saturation, Image, Weights};
 use sitecast_visibility::measure::measure;
 use sitecast_visibility::series::{read_luminance_levels, LuminanceLevels};
@@ -74,14 +77,14 @@ fn images(count: usize) -> Vec<PathBuf> {
         .collect()
 }
 
-fn weights() -> Weights {
+fn weights(scale: usize) -> Weights {
     let n = W * H;
     let sky: Vec<bool> = (0..n).map(|i| i / W < SKY_ROWS).collect();
     let lambertian: Vec<f32> = (0..n)
         .map(|i| if (i % W) % 3 == 0 { 0.9 } else { 0.5 })
         .collect();
     let range: Vec<f32> = (0..n).map(|i| 30.0 + (i / W) as f32).collect();
-    Weights::new(W, H, &lambertian, &range, &sky, 0.0).unwrap()
+    Weights::at_scale(W, H, &lambertian, &range, &sky, 0.0, scale).unwrap()
 }
 
 fn decode(path: &Path) -> LuminanceLevels {
@@ -101,36 +104,11 @@ fn estimate_all(paths: &[PathBuf], weights: &Weights) -> f64 {
 
 fn bench(c: &mut Criterion) {
     let paths = images(env("SITECAST_ESTIMATE_IMAGES", 48));
-    let weights = weights();
     decode_all(&paths);
-    let mut ratios = Vec::new();
-    let (mut decode_rate, mut estimate_rate) = (Vec::new(), Vec::new());
-    for _ in 0..env("SITECAST_ESTIMATE_REPEATS", 5) {
-        let t = Instant::now();
-        std::hint::black_box(decode_all(&paths));
-        let decode = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        std::hint::black_box(estimate_all(&paths, &weights));
-        let estimate = t.elapsed().as_secs_f64();
-        ratios.push(decode / estimate);
-        decode_rate.push(paths.len() as f64 / decode);
-        estimate_rate.push(paths.len() as f64 / estimate);
-    }
     let median = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    println!(
-        "estimate: {} colour JPEGs of {W}×{H} on {} threads: decoding {:.1} images/s, \
-         decoding + descriptor {:.1} images/s — {:.1} % of decoding's rate (median of {} runs)",
-        paths.len(),
-        rayon::current_num_threads(),
-        median(&mut decode_rate),
-        median(&mut estimate_rate),
-        100.0 * median(&mut ratios),
-        ratios.len()
-    );
-    // The descriptor alone on one decoded image, one thread: what it adds to decoding.
     let levels = decode(&paths[0]);
     let image = Image::levels(&levels, 1.0);
     let time = |f: &dyn Fn() -> f64| {
@@ -140,13 +118,42 @@ fn bench(c: &mut Criterion) {
         }
         t.elapsed().as_secs_f64() / 20.0 * 1e3
     };
-    let decode_ms = time(&|| decode(&paths[0]).unit());
-    let descriptor_ms = time(&|| descriptor(&image, &weights).unwrap().m);
-    let saturation_ms = time(&|| f64::from(detect_saturation(&image).unwrap_or(0.0)));
-    println!(
-        "one thread, one image: decoding {decode_ms:.2} ms, descriptor {descriptor_ms:.2} ms \
-         (of which the saturation check {saturation_ms:.2} ms)"
-    );
+    for scale in SCALES {
+        let weights = weights(scale);
+        let mut ratios = Vec::new();
+        let (mut decode_rate, mut estimate_rate) = (Vec::new(), Vec::new());
+        for _ in 0..env("SITECAST_ESTIMATE_REPEATS", 5) {
+            let t = Instant::now();
+            std::hint::black_box(decode_all(&paths));
+            let decode = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            std::hint::black_box(estimate_all(&paths, &weights));
+            let estimate = t.elapsed().as_secs_f64();
+            ratios.push(decode / estimate);
+            decode_rate.push(paths.len() as f64 / decode);
+            estimate_rate.push(paths.len() as f64 / estimate);
+        }
+        println!(
+            "estimate, scale {scale}: {} colour JPEGs of {W}×{H} on {} threads: decoding {:.1} \
+             images/s, decoding + descriptor {:.1} images/s — {:.1} % of decoding's rate \
+             (median of {} runs)",
+            paths.len(),
+            rayon::current_num_threads(),
+            median(&mut decode_rate),
+            median(&mut estimate_rate),
+            100.0 * median(&mut ratios),
+            ratios.len()
+        );
+        // The descriptor alone on one decoded image, one thread: what it adds to decoding.
+        let decode_ms = time(&|| decode(&paths[0]).unit());
+        let descriptor_ms = time(&|| descriptor(&image, &weights).unwrap().m);
+        let saturation_ms = time(&|| f64::from(detect_saturation(&image).unwrap_or(0.0)));
+        println!(
+            "  one thread, one image: decoding {decode_ms:.2} ms, descriptor {descriptor_ms:.2} \
+             ms (of which the saturation check {saturation_ms:.2} ms)"
+        );
+    }
+    let weights = weights(1);
     let few = &paths[..8.min(paths.len())];
     let mut group = c.benchmark_group("estimate");
     group.sample_size(10);

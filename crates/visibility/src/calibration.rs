@@ -10,6 +10,26 @@
 //!   σ(ln Δρ̄) = ρ / √n; σ(η) from the profile's curvature, σ² = 2ρ² / (d²SSE/dη²).
 //!   Images whose scene contrast is at the noise floor (m_s = 0) carry no information on
 //!   the log scale and are left out (counted).
+//! - **Labelled, fitted ψ** (beyond the paper): the contrast-weighted depth distribution
+//!   itself fitted to the images, as point masses aⱼ ≥ 0 on a log-spaced grid of depths dⱼ:
+//!   m_s²(V) = Σⱼ aⱼ e^(−6dⱼ/V) (eq. 10 in its energy form, ψ unknown), so Δρ̄² = Σⱼ aⱼ and
+//!   ψ's masses pⱼ = aⱼ / Δρ̄². The energy is linear in the aⱼ: non-negative least squares
+//!   ([`crate::nnls`]) on the relative residuals Σⱼ aⱼ e^(−6dⱼ/Vᵢ) / m_s,i² − 1 (to first
+//!   order the log residuals, which weigh dense fog and light haze alike). No depth map or
+//!   Lambertian map has to be right for it: whatever the weights, the light and the camera
+//!   make of the scene's contrast at each depth, the images show. The grid spans what the
+//!   images can tell and the scene holds: from min V / 20 (nearer, a mass is attenuated alike
+//!   by every image) to the scene's farthest weighted depth (from the depth map; at least
+//!   max V / 2, where the clearest image still sees a mass at e^(−3)),
+//!   [`FITTED_DEPTHS_PER_DECADE`] a decade.
+//!   A dozen images cannot determine a dozen masses (the inverse Laplace transform is
+//!   ill-posed), and masses deeper than max V / 2 are seen by the clearest images alone (they
+//!   would fit those images' scatter with masses without bound, and the contrast at V = ∞
+//!   with them); so neighbouring masses are pulled together (a first-difference penalty
+//!   along ln d: beyond the depths the images see, the contrast per step of ln d carries on
+//!   as it was, to the end of the scene), its strength chosen among [`FITTED_SMOOTHING`] by
+//!   leave-one-out prediction, and ρ is that leave-one-out RMS log error: the scatter of an
+//!   image the fit has not seen.
 //! - **Fog-free** (the paper's stated aim: no fog episode needed): ψ from the 3D model and
 //!   Δρ̄ from clear-sky images alone, Δρ̄ = median m_s / A(V_clear), V_clear the clear-sky
 //!   visibility (from the index when known, else an assumed value); ρ is the relative spread
@@ -17,7 +37,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::{rms_attenuation, DepthModel, VisibilityModel};
+use crate::model::{rms_attenuation, DepthModel, VisibilityModel, KOSCHMIEDER};
 
 /// An image with a known visibility and its measured scene contrast (noise floor removed).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -182,6 +202,156 @@ fn fit_eta_by_profile(used: &[Labelled], d_max: f64) -> (DepthModel, Option<f64>
     (model(x), (curvature > 0.0).then_some(curvature))
 }
 
+/// Depths per decade of the fitted model's grid (neighbours 21 % apart). Dense fog tells
+/// depths apart sharply (at 6d/V = 8, e^(−6d/V) changes 80-fold over a quarter of a decade),
+/// so a coarser grid cannot represent a mass between its depths by its neighbours: at 4 a
+/// decade, a two-depth scene came out with 1.8 × the images' own scatter; at 8 and more, with
+/// that scatter.
+pub const FITTED_DEPTHS_PER_DECADE: f64 = 12.0;
+
+/// Labelled images the fitted model needs at least.
+pub const FITTED_MIN_IMAGES: usize = 8;
+
+/// Labelled calibration of the fitted depth model (module documentation) on the images with
+/// V ≤ `max_visibility_m` when given.
+pub fn calibrate_labelled_distribution(
+    samples: &[Labelled],
+    max_visibility_m: Option<f64>,
+    scene_depth_m: Option<f64>,
+) -> Result<Calibration, CalibrationError> {
+    use nalgebra::DMatrix;
+    let used: Vec<Labelled> = samples
+        .iter()
+        .copied()
+        .filter(|s| {
+            s.visibility_m.is_finite()
+                && s.visibility_m > 0.0
+                && s.scene_contrast > 0.0
+                && s.scene_contrast.is_finite()
+                && max_visibility_m.is_none_or(|v| s.visibility_m <= v)
+        })
+        .collect();
+    let left_out = samples.len() - used.len();
+    if used.len() < FITTED_MIN_IMAGES {
+        return Err(CalibrationError::TooFewImages {
+            used: used.len(),
+            left_out,
+            needed: FITTED_MIN_IMAGES,
+        });
+    }
+    let (v_min, v_max) = used.iter().fold((f64::INFINITY, 0.0f64), |(a, b), s| {
+        (a.min(s.visibility_m), b.max(s.visibility_m))
+    });
+    let d_lo = v_min / 20.0;
+    let d_hi = scene_depth_m
+        .filter(|d| d.is_finite())
+        .map_or(v_max / 2.0, |d| d.max(v_max / 2.0));
+    let count = ((d_hi / d_lo).log10() * FITTED_DEPTHS_PER_DECADE).ceil() as usize + 1;
+    let depths: Vec<f64> = (0..count)
+        .map(|j| d_lo * (d_hi / d_lo).powf(j as f64 / (count - 1) as f64))
+        .collect();
+    let energy = |d: f64, v: f64| (-2.0 * KOSCHMIEDER * d / v).exp();
+    let a = DMatrix::from_fn(used.len(), count, |i, j| {
+        energy(depths[j], used[i].visibility_m) / used[i].scene_contrast.powi(2)
+    });
+    // The smoothing's strength, chosen by leave-one-out prediction of ln m_s.
+    let column_scale = a.column_iter().map(|c| c.norm()).sum::<f64>() / count as f64;
+    let (smoothing, loo_rms) = FITTED_SMOOTHING
+        .iter()
+        .map(|&mu| (mu, leave_one_out_rms(&a, mu * column_scale)))
+        .min_by(|x, y| x.1.total_cmp(&y.1))
+        .unwrap_or((0.0, f64::INFINITY));
+    let masses = smoothed_nnls(&a, smoothing * column_scale, None);
+    let total: f64 = masses.iter().sum();
+    if !(total > 0.0 && total.is_finite() && loo_rms.is_finite()) {
+        return Err(CalibrationError::TooFewImages {
+            used: 0,
+            left_out: samples.len(),
+            needed: FITTED_MIN_IMAGES,
+        });
+    }
+    let (depths_m, weights): (Vec<f64>, Vec<f64>) = depths
+        .iter()
+        .zip(masses.iter())
+        .filter(|(_, &m)| m > 0.0)
+        .map(|(&d, &m)| (d, m / total))
+        .unzip();
+    let depth = DepthModel::Fitted { depths_m, weights };
+    let sse: f64 = used
+        .iter()
+        .map(|s| {
+            let model = total.sqrt() * rms_attenuation(&depth, s.visibility_m);
+            (s.scene_contrast.ln() - model.ln()).powi(2)
+        })
+        .sum();
+    let n = used.len() as f64;
+    // ρ is the scatter of an image the fit has not seen: the leave-one-out RMS.
+    let rho = loo_rms;
+    Ok(Calibration {
+        model: VisibilityModel {
+            depth,
+            contrast_scale: total.sqrt(),
+            relative_sigma: rho,
+        },
+        images_used: used.len(),
+        images_left_out: left_out,
+        log_contrast_scale_std: rho / n.sqrt(),
+        eta_std_error_per_m: None,
+        rms_log_residual: (sse / n).sqrt(),
+    })
+}
+
+/// The smoothing strengths μ tried (times the mean column norm of the fit's matrix): none,
+/// then a log grid. A dozen images cannot determine a dozen masses a decade apart (the
+/// inverse Laplace transform is ill-posed): unsmoothed, the bundled series' 11 fitted images
+/// were fitted to 1.3 % and their extrapolation beyond 1 km was off by a factor 2.
+pub const FITTED_SMOOTHING: [f64; 8] = [0.0, 1e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 1.0];
+
+/// Non-negative masses minimising ‖A a − 1‖² + λ² ‖D a‖², D the first difference along the
+/// depth grid (neighbouring masses alike: the contrast per step of ln d changes slowly, and
+/// beyond the depths the images see it carries on as it was), over the rows of `a` except
+/// `skip`.
+fn smoothed_nnls(
+    a: &nalgebra::DMatrix<f64>,
+    lambda: f64,
+    skip: Option<usize>,
+) -> nalgebra::DVector<f64> {
+    use nalgebra::{DMatrix, DVector};
+    let (n, k) = (a.nrows(), a.ncols());
+    let rows: Vec<usize> = (0..n).filter(|&i| Some(i) != skip).collect();
+    let smooth = if lambda > 0.0 { k.saturating_sub(1) } else { 0 };
+    let mut m = DMatrix::zeros(rows.len() + smooth, k);
+    let mut b = DVector::zeros(rows.len() + smooth);
+    for (r, &i) in rows.iter().enumerate() {
+        m.row_mut(r).copy_from(&a.row(i));
+        b[r] = 1.0;
+    }
+    for j in 0..smooth {
+        let r = rows.len() + j;
+        m[(r, j)] = lambda;
+        m[(r, j + 1)] = -lambda;
+    }
+    crate::nnls::nnls(&m, &b).0
+}
+
+/// The RMS log error of predicting each image's m_s from a fit without it, at smoothing λ.
+fn leave_one_out_rms(a: &nalgebra::DMatrix<f64>, lambda: f64) -> f64 {
+    let n = a.nrows();
+    let sse: f64 = (0..n)
+        .map(|i| {
+            let masses = smoothed_nnls(a, lambda, Some(i));
+            // Row i is the model's energy over the measured one.
+            let ratio = (a.row(i) * &masses)[0];
+            if ratio > 0.0 {
+                (0.5 * ratio.ln()).powi(2)
+            } else {
+                f64::INFINITY
+            }
+        })
+        .sum();
+    (sse / n as f64).sqrt()
+}
+
 /// Fog-free calibration: Δρ̄ from the scene contrasts of clear-sky images, at a clear-sky
 /// visibility of `clear_visibility_m`.
 pub fn calibrate_fog_free(
@@ -335,6 +505,48 @@ mod tests {
         assert!(matches!(
             calibrate_labelled(u, &data, true, None),
             Err(CalibrationError::EtaNotFittable(_))
+        ));
+    }
+
+    /// The fitted model recovers a scene whose contrast lies at two depths (no depth map
+    /// given), to the images' own scatter, and inverts their visibilities.
+    #[test]
+    fn issue_14_the_fitted_distribution_recovers_a_two_depth_scene() {
+        let truth = VisibilityModel {
+            depth: DepthModel::Pixelwise {
+                depths_m: vec![40.0, 400.0],
+                weights: vec![0.5, 0.5],
+            },
+            contrast_scale: 0.05,
+            relative_sigma: 0.0,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let noise = Normal::new(0.0f64, 0.03).unwrap();
+        let data: Vec<Labelled> = (0..120)
+            .map(|i| {
+                let v = 30.0 * (1000.0f64 / 30.0).powf(i as f64 / 119.0);
+                Labelled {
+                    visibility_m: v,
+                    scene_contrast: truth.contrast(v) * noise.sample(&mut rng).exp(),
+                }
+            })
+            .collect();
+        let cal = calibrate_labelled_distribution(&data, Some(1000.0), None).unwrap();
+        assert!(
+            (cal.model.relative_sigma - 0.03).abs() < 0.006,
+            "ρ {}",
+            cal.model.relative_sigma
+        );
+        for v in [40.0, 70.0, 100.0, 200.0, 300.0, 500.0, 800.0] {
+            let c = cal.model.contrast(v) / truth.contrast(v) - 1.0;
+            assert!(c.abs() < 0.02, "V {v}: contrast off by {c:+.4}");
+            let e = cal.model.estimate(truth.contrast(v), 0.0);
+            assert!((e.visibility_m / v - 1.0).abs() < 0.04, "V {v}: {e:?}");
+        }
+        // Too few images is an error, not a model.
+        assert!(matches!(
+            calibrate_labelled_distribution(&data[..5], None, None),
+            Err(CalibrationError::TooFewImages { .. })
         ));
     }
 

@@ -39,6 +39,7 @@
 use crate::series::LuminanceLevels;
 
 mod lanes;
+pub mod scale;
 
 /// E|∇n|² per unit noise variance for white noise (Sobel ÷ 8, both components).
 pub const NOISE_ENERGY_PER_VARIANCE: f64 = 0.375;
@@ -501,10 +502,15 @@ pub enum Saturation {
 /// from the Lambertian map, the depth map and the sky mask, then applied to every image.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Weights {
-    /// Image width, pixels.
+    /// Width of the descriptor's grid, pixels at its [`Weights::scale`].
     pub width: usize,
-    /// Image height, pixels.
+    /// Height of the descriptor's grid, see `width`.
     pub height: usize,
+    /// The descriptor's scale: images are averaged over blocks of `scale` × `scale` pixels
+    /// first ([`scale`]); 1 at full resolution.
+    scale: usize,
+    /// The size of the images the weights apply to, pixels.
+    image_size: (usize, usize),
     /// Per pixel: its weight in [0, 1] (0 = not counted) as a whole number of 1 / 65535
     /// ([`Weights::weight`] gives its value): what the descriptor reads, a quarter of the
     /// memory traffic of f32 weights (weights are read for every image, and f32 ones had made
@@ -572,6 +578,8 @@ impl Weights {
         Ok(Weights {
             width,
             height,
+            scale: 1,
+            image_size: (width, height),
             packed_weight,
             sky_interior: interior(sky, width, height),
             active_rows: Vec::new(),
@@ -602,16 +610,70 @@ impl Weights {
         self
     }
 
-    /// Measures A∞ and the noise on the rectangle `[x0, y0, x1, y1)` (pixels) instead of the
-    /// sky mask — a patch of sky the user trusts, or of a distant uniform surface; the weights
-    /// stay as they are (pixels next to the sky mask keep no weight).
-    pub fn with_sky_region(
-        mut self,
-        [x0, y0, x1, y1]: [usize; 4],
+    /// [`Weights::new`] for the descriptor at `scale` ([`scale`]): the maps of the
+    /// `width` × `height` camera are averaged over blocks of `scale`² pixels
+    /// ([`scale::scale_maps`]) and the weights built on them; images of `width` × `height`
+    /// are averaged the same way before their descriptor.
+    pub fn at_scale(
+        width: usize,
+        height: usize,
+        lambertian: &[f32],
+        range: &[f32],
+        sky: &[bool],
+        threshold: f32,
+        scale: usize,
     ) -> Result<Weights, ContrastError> {
-        if !(x0 < x1 && y0 < y1 && x1 <= self.width && y1 <= self.height) {
+        let n = width * height;
+        if lambertian.len() != n || range.len() != n || sky.len() != n {
+            return Err(ContrastError::SizeMismatch {
+                pixels: n,
+                weights: lambertian.len().min(range.len()),
+                sky: sky.len(),
+            });
+        }
+        let scale = scale.max(1);
+        if scale == 1 {
+            return Weights::new(width, height, lambertian, range, sky, threshold);
+        }
+        let maps = scale::scale_maps(width, height, scale, lambertian, range, sky);
+        let weights = Weights::new(
+            maps.width,
+            maps.height,
+            &maps.lambertian,
+            &maps.range,
+            &maps.sky,
+            threshold,
+        )?;
+        Ok(Weights {
+            scale,
+            image_size: (width, height),
+            ..weights
+        })
+    }
+
+    /// The descriptor's scale: images are averaged over blocks of this many pixels squared.
+    pub fn scale(&self) -> usize {
+        self.scale
+    }
+
+    /// The width and height of the images the weights apply to, pixels.
+    pub fn image_size(&self) -> (usize, usize) {
+        self.image_size
+    }
+
+    /// Measures A∞ and the noise on the rectangle `[x0, y0, x1, y1)` (image pixels, the blocks
+    /// wholly inside it at a coarser scale) instead of the sky mask — a patch of sky the user
+    /// trusts, or of a distant uniform surface; the weights stay as they are (pixels next to
+    /// the sky mask keep no weight).
+    pub fn with_sky_region(mut self, region: [usize; 4]) -> Result<Weights, ContrastError> {
+        let [_, _, x1, y1] = region;
+        let (w, h) = self.image_size;
+        if x1 > w || y1 > h {
             return Err(ContrastError::NoSky(0.0));
         }
+        let Some([x0, y0, x1, y1]) = scale::scale_region(region, self.scale) else {
+            return Err(ContrastError::NoSky(0.0));
+        };
         self.sky = (0..self.width * self.height)
             .map(|i| (x0..x1).contains(&(i % self.width)) && (y0..y1).contains(&(i / self.width)))
             .collect();
@@ -914,14 +976,16 @@ fn row_pass_portable<const AVX: bool>(
     out
 }
 
-/// The descriptor of `image` (the weights' size): m and its noise floor f as the module
-/// documentation defines them.
+/// The descriptor of `image` (of the weights' [`Weights::image_size`]): m and its noise floor f
+/// as the module documentation defines them, at the weights' scale (the image averaged over
+/// blocks first, [`scale`]). Saturation is judged on the image as decoded; a block holding a
+/// saturated pixel is saturated.
 pub fn descriptor(image: &Image<'_>, weights: &Weights) -> Result<Descriptor, ContrastError> {
-    let (width, height) = (weights.width, weights.height);
-    if image.len() != width * height || width < 3 || height < 3 {
+    let (width, height) = weights.image_size;
+    if image.len() != width * height || weights.width < 3 || weights.height < 3 {
         return Err(ContrastError::SizeMismatch {
             pixels: image.len(),
-            weights: weights.packed_weight.len(),
+            weights: width * height,
             sky: weights.sky.len(),
         });
     }
@@ -929,6 +993,35 @@ pub fn descriptor(image: &Image<'_>, weights: &Weights) -> Result<Descriptor, Co
         Saturation::Detect => detect_saturation(image),
         Saturation::Level(level) => Some(level),
     };
+    if weights.scale == 1 {
+        return descriptor_at(image, weights, saturation, saturation);
+    }
+    let limit = saturation.map(|level| image.saturation_limit(level));
+    let scaled = scale::scale_image(image, width, height, weights.scale, limit);
+    // Saturated blocks are at full scale, every other one below the limit (a mean of values
+    // below it): at the averaged image's own scale the level is full scale.
+    let d = descriptor_at(
+        &Image::linear(&scaled),
+        weights,
+        saturation.map(|_| 1.0),
+        saturation,
+    )?;
+    let s = weights.scale;
+    Ok(Descriptor {
+        textured_sky: (d.textured_sky.0, d.textured_sky.1.map(|b| b.map(|v| v * s))),
+        ..d
+    })
+}
+
+/// [`descriptor`] of an image at the weights' own grid, saturated from the encoded level
+/// `saturation` up (`reported` is the level the descriptor names).
+fn descriptor_at(
+    image: &Image<'_>,
+    weights: &Weights,
+    saturation: Option<f32>,
+    reported: Option<f32>,
+) -> Result<Descriptor, ContrastError> {
+    let (width, height) = (weights.width, weights.height);
     let unit = 1.0 / f64::from(image.full_scale());
     let a_inf = sky_intensity(image, &weights.sky_samples, saturation).unwrap_or(0.0);
     if a_inf.is_nan() || a_inf <= 0.0 {
@@ -974,9 +1067,30 @@ pub fn descriptor(image: &Image<'_>, weights: &Weights) -> Result<Descriptor, Co
         scene_intensity: level / den * unit,
         noise,
         textured_sky,
-        saturation_level: saturation,
+        saturation_level: reported,
         saturated_pixels: pass.dropped,
     })
+}
+
+/// The per-pixel gradient energy over A∞² of `image` at the weights' grid and scale (for the
+/// pixel-wise model's contrasts), with A∞ from its descriptor `d`.
+pub fn pixel_energies(image: &Image<'_>, weights: &Weights, d: &Descriptor) -> Vec<f32> {
+    let (width, height) = weights.image_size;
+    let (values, full_scale) = if weights.scale == 1 {
+        (image.to_vec(), image.full_scale())
+    } else {
+        (
+            scale::scale_image(image, width, height, weights.scale, None),
+            1.0,
+        )
+    };
+    // A∞ in the grid's row units, as `gradient_energy` sees them.
+    let a_inf = d.sky_intensity * f64::from(full_scale);
+    let to_contrast = (1.0 / (a_inf * a_inf)) as f32;
+    gradient_energy(&values, weights.width, weights.height)
+        .into_iter()
+        .map(|g| g * to_contrast)
+        .collect()
 }
 
 /// What a series' descriptors say about its sky and its exposure, for the warnings a user
@@ -1192,6 +1306,67 @@ mod tests {
                 let bias = sum / seeds as f64 / truth - 1.0;
                 assert!(bias.abs() < 0.02, "{name}, S/N {snr}: bias {bias:+.4}");
             }
+        }
+    }
+
+    /// Issue 14: at a coarser scale the noise model stays exact (m_s unbiased to 2 % at S/N
+    /// 0.5 and 4, measured at that scale), white noise's floor falls as 1/s, and a scene
+    /// whose detail is coarser than the noise keeps its contrast: fog stays measurable.
+    #[test]
+    fn issue_14_averaged_blocks_keep_the_noise_model_exact_and_lower_the_floor() {
+        let (w, h, horizon, sky_level) = (640, 480, 240, 150.0);
+        let sky: Vec<bool> = (0..w * h).map(|i| i / w < horizon).collect();
+        let (ones, range) = (vec![1.0f32; w * h], vec![100.0f32; w * h]);
+        let base = |x: usize, y: usize| {
+            if y < horizon {
+                sky_level
+            } else {
+                // Smooth texture a few pixels wide.
+                100.0 + 0.5 * ((x as f64 / 3.1).sin() + (y as f64 / 4.3).cos())
+            }
+        };
+        let clean: Vec<f32> = (0..w * h)
+            .map(|i| (base(i % w, i / w) / 255.0) as f32)
+            .collect();
+        let full = Weights::new(w, h, &ones, &range, &sky, 0.5).unwrap();
+        let sigma = 2.0;
+        let floor_full = descriptor(&Image::linear(&noisy(w, h, sigma, base, 1)), &full)
+            .unwrap()
+            .noise_floor;
+        for scale in [2, 4] {
+            let weights = Weights::at_scale(w, h, &ones, &range, &sky, 0.5, scale).unwrap();
+            assert_eq!(weights.image_size(), (w, h));
+            assert_eq!((weights.width, weights.height), (w / scale, h / scale));
+            let truth = descriptor(&Image::linear(&clean), &weights).unwrap().m;
+            let at = |sigma: f64, seed: u64| {
+                descriptor(&Image::linear(&noisy(w, h, sigma, base, seed)), &weights).unwrap()
+            };
+            // White noise: its floor falls by the block's side.
+            let ratio = at(sigma, 1).noise_floor / floor_full;
+            assert!(
+                (ratio * scale as f64 - 1.0).abs() < 0.05,
+                "scale {scale}: floor ratio {ratio}"
+            );
+            for snr in [0.5, 4.0] {
+                // σ such that the floor at this scale is truth / snr.
+                let sigma = sigma * truth / (snr * at(sigma, 2).noise_floor);
+                let seeds = if snr < 1.0 { 40 } else { 8 };
+                let mean = (0..seeds)
+                    .map(|seed| at(sigma, 100 + seed).scene_contrast())
+                    .sum::<f64>()
+                    / seeds as f64;
+                let bias = mean / truth - 1.0;
+                assert!(
+                    bias.abs() < 0.02,
+                    "scale {scale}, S/N {snr}: bias {bias:+.4}"
+                );
+            }
+            // This texture keeps most of its contrast while the floor falls by `scale`.
+            let full_truth = descriptor(&Image::linear(&clean), &full).unwrap().m;
+            assert!(
+                truth > 0.5 * full_truth,
+                "scale {scale}: {truth} vs {full_truth}"
+            );
         }
     }
 

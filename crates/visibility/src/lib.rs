@@ -77,6 +77,7 @@ pub mod lambertian_profiles;
 pub mod measure;
 pub mod model;
 pub mod model_file;
+mod nnls;
 pub mod prediction;
 pub mod raster;
 pub mod series;

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use sitecast_depth::raster::{read_f32_tiff, read_mask};
 
 use crate::contrast::{
-    descriptor, gradient_energy, series_saturation, top_spike, ContrastError, Descriptor, Image,
+    descriptor, pixel_energies, series_saturation, top_spike, ContrastError, Descriptor, Image,
     Weights,
 };
 use crate::model::DepthModel;
@@ -189,10 +189,11 @@ pub fn read_lambertian(path: &Path, width: usize, height: usize) -> Result<Vec<f
         .collect())
 }
 
-/// The grey levels of the image at `path`, checked against the weights' size.
+/// The grey levels of the image at `path`, checked against the weights' image size.
 fn read_levels(path: &Path, weights: &Weights) -> Result<LuminanceLevels, MeasureError> {
-    let size = (weights.width as u32, weights.height as u32);
-    read_luminance_levels(path, Some(size), Vec::new()).map_err(|e| file_error(path, e.to_string()))
+    let (width, height) = weights.image_size();
+    read_luminance_levels(path, Some((width as u32, height as u32)), Vec::new())
+        .map_err(|e| file_error(path, e.to_string()))
 }
 
 /// The descriptor of the image at `path`, linearised with the camera's `gamma` (1 for a
@@ -205,8 +206,9 @@ pub fn measure(path: &Path, weights: &Weights, gamma: f32) -> Result<Descriptor,
     })
 }
 
-/// The descriptor of the image at `path` and its per-pixel gradient energy over A∞² (for the
-/// pixel-wise model's contrasts), linearised with `gamma`.
+/// The descriptor of the image at `path` and its per-pixel gradient energy over A∞² at the
+/// weights' grid ([`pixel_energies`], for the pixel-wise model's contrasts), linearised with
+/// `gamma`.
 pub fn measure_with_gradient(
     path: &Path,
     weights: &Weights,
@@ -218,13 +220,7 @@ pub fn measure_with_gradient(
         path: path.to_path_buf(),
         source,
     })?;
-    // A∞ in the image's row units, as `gradient_energy` sees them.
-    let a_inf = d.sky_intensity * f64::from(image.full_scale());
-    let scale = (1.0 / (a_inf * a_inf)) as f32;
-    let g = gradient_energy(&image.to_vec(), weights.width, weights.height)
-        .into_iter()
-        .map(|g| g * scale)
-        .collect();
+    let g = pixel_energies(&image, weights, &d);
     Ok((d, g))
 }
 

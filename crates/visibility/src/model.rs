@@ -13,6 +13,8 @@
 //!   D → ∞ this is the paper's η / (η + 3/V′) (eq. 28);
 //! - uniform on [0, D]: A = φ(k D);
 //! - the empirical depth histogram: A = Σ p_j e^(−k a_j) φ(k w_j) over bins [a_j, a_j + w_j];
+//! - fitted (beyond the paper): point masses pⱼ on a log-spaced grid of depths dⱼ,
+//!   A = Σ pⱼ e^(−k dⱼ), fitted to labelled images ([`crate::calibration`]);
 //! - pixel-wise (beyond the paper): each Lambertian pixel's own depth dᵢ and contrast energy
 //!   cᵢ at V = ∞, A = Σ qᵢ e^(−k dᵢ) with qᵢ = wᵢ cᵢ / Σ wᵢ cᵢ — the descriptor's own sum, pixel
 //!   by pixel.
@@ -95,6 +97,15 @@ pub enum DepthModel {
         /// Probabilities (summing to 1).
         weights: Vec<f64>,
     },
+    /// Point masses on a log-spaced grid of depths, fitted to images of known visibility
+    /// ([`crate::calibration::calibrate_labelled_distribution`]): the scene's contrast energy
+    /// as a function of depth, as the images show it.
+    Fitted {
+        /// Depths, metres.
+        depths_m: Vec<f64>,
+        /// Probabilities (summing to 1).
+        weights: Vec<f64>,
+    },
 }
 
 /// Width of the pixel-wise model's depth bins, in ln d.
@@ -124,7 +135,8 @@ impl DepthModel {
                 .enumerate()
                 .map(|(j, p)| p * (-k * edges[j]).exp() * phi(k * (edges[j + 1] - edges[j])))
                 .sum(),
-            DepthModel::Pixelwise { depths_m, weights } => depths_m
+            DepthModel::Pixelwise { depths_m, weights }
+            | DepthModel::Fitted { depths_m, weights } => depths_m
                 .iter()
                 .zip(weights)
                 .map(|(d, p)| p * (-k * d).exp())
@@ -220,6 +232,7 @@ impl DepthModel {
             DepthModel::Uniform { .. } => "uniform",
             DepthModel::Histogram { .. } => "histogram",
             DepthModel::Pixelwise { .. } => "pixelwise",
+            DepthModel::Fitted { .. } => "fitted",
         }
     }
 }

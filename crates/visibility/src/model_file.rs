@@ -35,6 +35,10 @@ pub struct ModelInputs {
     /// detected on each image ([`crate::contrast::detect_saturation`]).
     #[serde(default)]
     pub saturation: Option<f32>,
+    /// The descriptor's scale: images are averaged over blocks of this many pixels squared
+    /// ([`crate::contrast::scale`]).
+    #[serde(default = "full_resolution")]
+    pub scale: usize,
     /// The calibration images and index, for the record.
     pub images: PathBuf,
     /// See `images`.
@@ -43,6 +47,10 @@ pub struct ModelInputs {
 
 fn linear() -> f32 {
     1.0
+}
+
+fn full_resolution() -> usize {
+    1
 }
 
 /// The contents of `model.json`.

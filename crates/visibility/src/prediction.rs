@@ -231,7 +231,7 @@ pub fn elasticity(depth: &DepthModel, visibility_m: f64) -> f64 {
                 });
             num / den
         }
-        DepthModel::Pixelwise { depths_m, weights } => {
+        DepthModel::Pixelwise { depths_m, weights } | DepthModel::Fitted { depths_m, weights } => {
             let d0 = depths_m.iter().copied().fold(f64::INFINITY, f64::min);
             let (num, den) =
                 depths_m
@@ -342,9 +342,11 @@ fn check_model(model: &VisibilityModel, grid: &[f64]) -> Result<(), PredictionEr
                 edges.len()
             ));
         }
-        DepthModel::Pixelwise { depths_m, weights } if depths_m.len() != weights.len() => {
+        DepthModel::Pixelwise { depths_m, weights } | DepthModel::Fitted { depths_m, weights }
+            if depths_m.len() != weights.len() =>
+        {
             return invalid(format!(
-                "pixel-wise model with {} depths but {} weights",
+                "point-mass model with {} depths but {} weights",
                 depths_m.len(),
                 weights.len()
             ));

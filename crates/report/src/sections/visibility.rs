@@ -161,6 +161,18 @@ fn depth_model(depth: &DepthModel, eta_std: Option<f64>) -> Html {
             )));
             v.push(qty(mean, 4, "m"));
         }
+        DepthModel::Fitted { depths_m, weights } => {
+            let mean: f64 = depths_m.iter().zip(weights).map(|(d, w)| d * w).sum();
+            v.push(Html::text(&format!(
+                ": contrast by depth fitted to the labelled images ({} depths), mean depth ",
+                depths_m
+                    .iter()
+                    .zip(weights)
+                    .filter(|(_, &w)| w > 0.0)
+                    .count()
+            )));
+            v.push(qty(mean, 4, "m"));
+        }
     }
     v
 }

@@ -1,0 +1,209 @@
+//! The descriptor's scale: the image, and the maps its weights are built from, averaged over
+//! blocks of s × s pixels before the Sobel gradient.
+//!
+//! In dense fog the scene's gradient energy sinks under the camera's noise energy at full
+//! resolution (on `../shared/validation/site-b`, m²/f² ≈ 1 at V = 50 m: the scene contrast is
+//! a difference of two nearly equal numbers). Averaging s × s pixels divides the variance of
+//! white noise by s², while surfaces many pixels wide keep most of their contrast, so fog
+//! stays measurable to smaller V. The noise model stays exact at every scale: the noise
+//! energy is measured on the sky of the same averaged image, with the same operator
+//! (`docs/contrast-descriptor.md`). Averages are taken of linear intensities (after gamma),
+//! which is what a larger pixel of the same sensor would have collected.
+
+use super::Image;
+
+/// The block sizes a calibration chooses among (see `sitecast visibility calibrate --scale`).
+pub const SCALES: [usize; 3] = [1, 2, 4];
+
+/// The averaged image is at least this many pixels wide, or the scale is not offered: the
+/// noise is measured on sky tiles of [`super::NOISE_TILE`] averaged pixels.
+pub const MIN_SCALED_WIDTH: usize = 128;
+
+/// The scales of [`SCALES`] an image `width` pixels wide can be averaged at.
+pub fn scales_for(width: usize) -> Vec<usize> {
+    SCALES
+        .iter()
+        .copied()
+        .filter(|&s| s == 1 || width / s >= MIN_SCALED_WIDTH)
+        .collect()
+}
+
+/// The size of an image of `width` × `height` pixels averaged over blocks of `scale`²: the
+/// last `width % scale` columns and `height % scale` rows are left out.
+pub fn scaled_size(width: usize, height: usize, scale: usize) -> (usize, usize) {
+    (width / scale, height / scale)
+}
+
+/// The per-pixel maps of a camera (Lambertian confidence, range, sky mask) at a scale.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScaledMaps {
+    /// Width, averaged pixels.
+    pub width: usize,
+    /// Height, averaged pixels.
+    pub height: usize,
+    /// The mean confidence of the block (NaN counts 0: no evidence of a Lambertian surface).
+    pub lambertian: Vec<f32>,
+    /// The mean range of the block, metres; NaN when any of its pixels has no surface.
+    pub range: Vec<f32>,
+    /// Whether every pixel of the block is sky.
+    pub sky: Vec<bool>,
+}
+
+/// The maps of a `width` × `height` camera averaged over blocks of `scale`² pixels. A block
+/// straddling the skyline is neither sky nor surface, so it measures neither the noise nor
+/// the scene (as the full-scale skyline pixels do not).
+pub fn scale_maps(
+    width: usize,
+    height: usize,
+    scale: usize,
+    lambertian: &[f32],
+    range: &[f32],
+    sky: &[bool],
+) -> ScaledMaps {
+    let (w, h) = scaled_size(width, height, scale);
+    let mut out = ScaledMaps {
+        width: w,
+        height: h,
+        lambertian: vec![0.0; w * h],
+        range: vec![0.0; w * h],
+        sky: vec![true; w * h],
+    };
+    let area = (scale * scale) as f64;
+    for by in 0..h {
+        for bx in 0..w {
+            let (mut r, mut d) = (0.0f64, 0.0f64);
+            let mut all_sky = true;
+            for y in by * scale..(by + 1) * scale {
+                for x in bx * scale..(bx + 1) * scale {
+                    let i = y * width + x;
+                    if lambertian[i].is_finite() {
+                        r += f64::from(lambertian[i]);
+                    }
+                    d += f64::from(range[i]);
+                    all_sky &= sky[i];
+                }
+            }
+            let b = by * w + bx;
+            out.lambertian[b] = (r / area) as f32;
+            // A NaN range anywhere in the block makes the sum NaN.
+            out.range[b] = (d / area) as f32;
+            out.sky[b] = all_sky;
+        }
+    }
+    out
+}
+
+/// A rectangle `[x0, y0, x1, y1)` of image pixels in averaged pixels: the blocks wholly
+/// inside it; `None` when none is.
+pub fn scale_region([x0, y0, x1, y1]: [usize; 4], scale: usize) -> Option<[usize; 4]> {
+    let r = [
+        x0.div_ceil(scale),
+        y0.div_ceil(scale),
+        x1 / scale,
+        y1 / scale,
+    ];
+    (r[0] < r[2] && r[1] < r[3]).then_some(r)
+}
+
+/// `image` (`width` × `height` pixels) averaged over blocks of `scale`², in linear fractions
+/// of full scale, row-major. A block holding a pixel at or above `limit` (row units) is set to
+/// 1, full scale: a saturated block, which the descriptor then leaves out with its neighbours.
+pub(super) fn scale_image(
+    image: &Image<'_>,
+    width: usize,
+    height: usize,
+    scale: usize,
+    limit: Option<f32>,
+) -> Vec<f32> {
+    let (w, h) = scaled_size(width, height, scale);
+    let mut out = vec![0.0f32; w * h];
+    let mut row = vec![0.0f32; width];
+    let mut clipped = vec![false; w];
+    // Row units to linear fractions of full scale, and the block's mean.
+    let unit = 1.0 / (image.full_scale() * (scale * scale) as f32);
+    for (by, block_row) in out.chunks_exact_mut(w.max(1)).enumerate().take(h) {
+        clipped.fill(false);
+        for y in by * scale..(by + 1) * scale {
+            image.read(y * width, &mut row);
+            for ((sum, c), block) in block_row
+                .iter_mut()
+                .zip(&mut clipped)
+                .zip(row.chunks_exact(scale))
+            {
+                // Sums of up to 16 levels of 16 bits are exact in f32.
+                *sum += block.iter().sum::<f32>();
+                if let Some(limit) = limit {
+                    *c |= block.iter().any(|&v| v >= limit);
+                }
+            }
+        }
+        for (v, &c) in block_row.iter_mut().zip(&clipped) {
+            *v = if c { 1.0 } else { *v * unit };
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::series::LuminanceLevels;
+
+    #[test]
+    fn blocks_average_linear_intensity_and_saturated_blocks_are_full_scale() {
+        // 5 × 4 8-bit image, scale 2: a 2 × 2 result, the last column left out.
+        let values: Vec<u8> = vec![
+            10, 20, 30, 40, 99, //
+            30, 40, 50, 60, 99, //
+            0, 0, 250, 255, 99, //
+            0, 4, 250, 250, 99,
+        ];
+        let levels = LuminanceLevels::Eight {
+            width: 5,
+            height: 4,
+            values,
+        };
+        let linear = Image::levels(&levels, 1.0);
+        let binned = scale_image(&linear, 5, 4, 2, None);
+        let expect = [25.0, 45.0, 1.0, 251.25].map(|v: f32| v / 255.0);
+        for (b, e) in binned.iter().zip(expect) {
+            assert!((b - e).abs() < 1e-7, "{binned:?}");
+        }
+        // With a clip at 255 the bottom-right block is saturated.
+        let clipped = scale_image(&linear, 5, 4, 2, Some(linear.saturation_limit(1.0)));
+        assert_eq!(clipped[3], 1.0);
+        assert_eq!(clipped[..3], binned[..3]);
+        // γ = 2: the mean of the linearised levels, not of the levels.
+        let gamma = Image::levels(&levels, 2.0);
+        let g = scale_image(&gamma, 5, 4, 2, None);
+        let mean = [10.0f32, 20.0, 30.0, 40.0]
+            .iter()
+            .map(|l| (l / 255.0).powi(2))
+            .sum::<f32>()
+            / 4.0;
+        assert!((g[0] - mean).abs() < 1e-6);
+    }
+
+    #[test]
+    fn maps_keep_a_block_only_when_it_is_wholly_sky_or_wholly_surface() {
+        let (w, h) = (4, 4);
+        // Sky on the top row only: no averaged block is wholly sky, the top ones have a pixel
+        // without surface.
+        let sky: Vec<bool> = (0..w * h).map(|i| i < w).collect();
+        let range: Vec<f32> = (0..w * h)
+            .map(|i| if i < w { f32::NAN } else { 100.0 + i as f32 })
+            .collect();
+        let mut lambertian = vec![0.5f32; w * h];
+        lambertian[15] = f32::NAN;
+        let m = scale_maps(w, h, 2, &lambertian, &range, &sky);
+        assert_eq!((m.width, m.height), (2, 2));
+        assert_eq!(m.sky, vec![false; 4]);
+        assert!(m.range[0].is_nan() && m.range[1].is_nan());
+        assert_eq!(m.range[2], 100.0 + (8.0 + 9.0 + 12.0 + 13.0) / 4.0);
+        assert_eq!(m.lambertian[3], 0.375);
+        assert_eq!(scale_region([1, 0, 4, 4], 2), Some([1, 0, 2, 2]));
+        assert_eq!(scale_region([1, 0, 3, 4], 2), None);
+        assert_eq!(scales_for(640), vec![1, 2, 4]);
+        assert_eq!(scales_for(300), vec![1, 2]);
+    }
+}
