@@ -117,28 +117,39 @@ pub(super) fn scale_image(
 ) -> Vec<f32> {
     let (w, h) = scaled_size(width, height, scale);
     let mut out = vec![0.0f32; w * h];
+    if w == 0 {
+        return out;
+    }
     let mut row = vec![0.0f32; width];
-    let mut clipped = vec![false; w];
+    // Per image column: the sum and the brightest value of the block row's pixels, each a
+    // contiguous pass the compiler vectorises; blocks are then summed across their columns.
+    let (mut column_sum, mut column_peak) = (vec![0.0f32; width], vec![0.0f32; width]);
     // Row units to linear fractions of full scale, and the block's mean.
     let unit = 1.0 / (image.full_scale() * (scale * scale) as f32);
-    for (by, block_row) in out.chunks_exact_mut(w.max(1)).enumerate().take(h) {
-        clipped.fill(false);
-        for y in by * scale..(by + 1) * scale {
+    for (by, block_row) in out.chunks_exact_mut(w).enumerate() {
+        for (k, y) in (by * scale..(by + 1) * scale).enumerate() {
+            if k == 0 {
+                image.read(y * width, &mut column_sum);
+                column_peak.copy_from_slice(&column_sum);
+                continue;
+            }
             image.read(y * width, &mut row);
-            for ((sum, c), block) in block_row
-                .iter_mut()
-                .zip(&mut clipped)
-                .zip(row.chunks_exact(scale))
-            {
+            for ((sum, peak), &v) in column_sum.iter_mut().zip(&mut column_peak).zip(&row) {
                 // Sums of up to 16 levels of 16 bits are exact in f32.
-                *sum += block.iter().sum::<f32>();
-                if let Some(limit) = limit {
-                    *c |= block.iter().any(|&v| v >= limit);
-                }
+                *sum += v;
+                *peak = peak.max(v);
             }
         }
-        for (v, &c) in block_row.iter_mut().zip(&clipped) {
-            *v = if c { 1.0 } else { *v * unit };
+        let blocks = column_sum
+            .chunks_exact(scale)
+            .zip(column_peak.chunks_exact(scale));
+        for (value, (sums, peaks)) in block_row.iter_mut().zip(blocks) {
+            let clipped = limit.is_some_and(|l| peaks.iter().any(|&p| p >= l));
+            *value = if clipped {
+                1.0
+            } else {
+                sums.iter().sum::<f32>() * unit
+            };
         }
     }
     out
