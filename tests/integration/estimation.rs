@@ -308,17 +308,7 @@ fn issue_14_the_default_calibration_fits_the_contrast_by_depth_at_a_chosen_scale
     let estimates = dir.path().join("estimates.csv");
     assert_success(&estimate(&model, &images, &index, &estimates));
     let eval = dir.path().join("eval");
-    assert_success(&sitecast!(
-        "visibility",
-        "evaluate",
-        &estimates,
-        "--index",
-        &index,
-        "--images",
-        &images,
-        "--out",
-        &eval
-    ));
+    assert_success(&evaluate(&estimates, &index, &images, &eval));
     // The simulator's exact physics: a few per cent below 1 km, as the pixel-wise model.
     let cells = table(&eval);
     assert!(cells[1].1 < 0.08, "fitted 0–1000 m: {cells:?}");

@@ -105,16 +105,7 @@ pub fn calibrate_labelled_with(
     fit_truncation: bool,
     max_visibility_m: Option<f64>,
 ) -> Result<Calibration, CalibrationError> {
-    let used: Vec<Labelled> = samples
-        .iter()
-        .copied()
-        .filter(|s| {
-            s.visibility_m.is_finite()
-                && s.visibility_m > 0.0
-                && s.scene_contrast > 0.0
-                && max_visibility_m.is_none_or(|v| s.visibility_m <= v)
-        })
-        .collect();
+    let used = usable(samples, max_visibility_m);
     let left_out = samples.len() - used.len();
     let params = 1 + fit_eta as usize + (fit_eta && fit_truncation) as usize;
     if used.len() < params + 2 {
@@ -155,6 +146,23 @@ pub fn calibrate_labelled_with(
         eta_std_error_per_m: eta_std.map(|curvature: f64| (2.0 * rho * rho / curvature).sqrt()),
         rms_log_residual: (sse / n).sqrt(),
     })
+}
+
+/// The samples a labelled fit uses: a finite, positive V (up to `max_visibility_m`) and a
+/// scene contrast above the noise floor (at the floor, m_s = 0 carries no information on the
+/// log scale).
+fn usable(samples: &[Labelled], max_visibility_m: Option<f64>) -> Vec<Labelled> {
+    samples
+        .iter()
+        .copied()
+        .filter(|s| {
+            s.visibility_m.is_finite()
+                && s.visibility_m > 0.0
+                && s.scene_contrast > 0.0
+                && s.scene_contrast.is_finite()
+                && max_visibility_m.is_none_or(|v| s.visibility_m <= v)
+        })
+        .collect()
 }
 
 /// ln Δρ̄ in closed form for `depth`, and the remaining sum of squared log residuals.
@@ -220,17 +228,7 @@ pub fn calibrate_labelled_distribution(
     scene_depth_m: Option<f64>,
 ) -> Result<Calibration, CalibrationError> {
     use nalgebra::DMatrix;
-    let used: Vec<Labelled> = samples
-        .iter()
-        .copied()
-        .filter(|s| {
-            s.visibility_m.is_finite()
-                && s.visibility_m > 0.0
-                && s.scene_contrast > 0.0
-                && s.scene_contrast.is_finite()
-                && max_visibility_m.is_none_or(|v| s.visibility_m <= v)
-        })
-        .collect();
+    let used = usable(samples, max_visibility_m);
     let left_out = samples.len() - used.len();
     if used.len() < FITTED_MIN_IMAGES {
         return Err(CalibrationError::TooFewImages {

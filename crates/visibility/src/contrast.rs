@@ -546,14 +546,8 @@ impl Weights {
         sky: &[bool],
         threshold: f32,
     ) -> Result<Weights, ContrastError> {
+        check_map_sizes(width * height, lambertian, range, sky)?;
         let n = width * height;
-        if lambertian.len() != n || range.len() != n || sky.len() != n {
-            return Err(ContrastError::SizeMismatch {
-                pixels: n,
-                weights: lambertian.len().min(range.len()),
-                sky: sky.len(),
-            });
-        }
         let mut packed_weight = vec![0u16; n];
         for y in 1..height.saturating_sub(1) {
             for x in 1..width.saturating_sub(1) {
@@ -623,14 +617,7 @@ impl Weights {
         threshold: f32,
         scale: usize,
     ) -> Result<Weights, ContrastError> {
-        let n = width * height;
-        if lambertian.len() != n || range.len() != n || sky.len() != n {
-            return Err(ContrastError::SizeMismatch {
-                pixels: n,
-                weights: lambertian.len().min(range.len()),
-                sky: sky.len(),
-            });
-        }
+        check_map_sizes(width * height, lambertian, range, sky)?;
         let scale = scale.max(1);
         if scale == 1 {
             return Weights::new(width, height, lambertian, range, sky, threshold);
@@ -701,6 +688,23 @@ impl Weights {
     pub fn total(&self) -> f64 {
         self.weights().map(f64::from).sum()
     }
+}
+
+/// The maps the weights are made of hold `n` pixels each.
+fn check_map_sizes(
+    n: usize,
+    lambertian: &[f32],
+    range: &[f32],
+    sky: &[bool],
+) -> Result<(), ContrastError> {
+    if lambertian.len() != n || range.len() != n || sky.len() != n {
+        return Err(ContrastError::SizeMismatch {
+            pixels: n,
+            weights: lambertian.len().min(range.len()),
+            sky: sky.len(),
+        });
+    }
+    Ok(())
 }
 
 /// Weights are stored as whole numbers of 1 / `WEIGHT_SCALE`.
