@@ -11,7 +11,7 @@
 //! pass over them is timed `SITECAST_ESTIMATE_REPEATS` times (default 5), alternating decoding
 //! and estimation, and the median ratio is printed, at each descriptor scale (images averaged
 //! over 1², 2² and 4² pixel blocks first: `--scale`). Criterion then times both over 8 images
-//! at full scale.
+//! at full scale. `SITECAST_ESTIMATE_SCALE=2` measures that scale only.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -118,7 +118,11 @@ fn bench(c: &mut Criterion) {
         }
         t.elapsed().as_secs_f64() / 20.0 * 1e3
     };
-    for scale in SCALES {
+    // `SITECAST_ESTIMATE_SCALE` measures one scale only (for a profile of it).
+    let only = std::env::var("SITECAST_ESTIMATE_SCALE")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok());
+    for scale in SCALES.into_iter().filter(|s| only.is_none_or(|o| o == *s)) {
         let weights = weights(scale);
         let mut ratios = Vec::new();
         let (mut decode_rate, mut estimate_rate) = (Vec::new(), Vec::new());

@@ -206,6 +206,14 @@ impl<'a> Image<'a> {
         }
     }
 
+    /// The 8-bit levels when they are their own row values (γ = 1).
+    pub(crate) fn linear_bytes(&self) -> Option<&'a [u8]> {
+        match self.pixels {
+            Pixels::Eight(levels) if self.gamma == 1.0 => Some(levels),
+            _ => None,
+        }
+    }
+
     /// The whole image in row units, for the whole-image computations (the pixel-wise
     /// gradients, Immerkær's fallback noise).
     pub(crate) fn to_vec(&self) -> Vec<f32> {
@@ -899,6 +907,11 @@ fn row_pass_portable<const AVX: bool>(
         Pixels::Eight(levels) if AVX && image.gamma == 1.0 => Some(levels),
         _ => None,
     };
+    // Linear values are read in place; other images are converted a row at a time.
+    let linear = match image.pixels {
+        Pixels::Linear(values) => Some(values),
+        _ => None,
+    };
     let mut ring = [
         vec![0.0f32; width],
         vec![0.0f32; width],
@@ -923,14 +936,22 @@ fn row_pass_portable<const AVX: bool>(
         for r in (y - 1..=y + 1).filter(|_| needs_f32) {
             let slot = r % 3;
             if held[slot].0 != r {
-                image.read(r * width, &mut ring[slot]);
+                let values: &[f32] = match linear {
+                    Some(v) => &v[r * width..(r + 1) * width],
+                    None => {
+                        image.read(r * width, &mut ring[slot]);
+                        &ring[slot]
+                    }
+                };
                 // A count, not `any`: it vectorises.
-                let bright =
-                    limit.is_some_and(|l| ring[slot].iter().filter(|&&v| v >= l).count() > 0);
+                let bright = limit.is_some_and(|l| values.iter().filter(|&&v| v >= l).count() > 0);
                 held[slot] = (r, bright);
             }
         }
-        let [up, row, down] = [(y - 1) % 3, y % 3, (y + 1) % 3].map(|slot| &ring[slot][..]);
+        let [up, row, down] = [y - 1, y, y + 1].map(|r| match linear {
+            Some(v) => &v[r * width..(r + 1) * width],
+            None => &ring[r % 3][..],
+        });
         if has_sky {
             lanes::row_energy(up, row, down, &mut energy);
         }
@@ -1001,15 +1022,20 @@ pub fn descriptor(image: &Image<'_>, weights: &Weights) -> Result<Descriptor, Co
         return descriptor_at(image, weights, saturation, saturation);
     }
     let limit = saturation.map(|level| image.saturation_limit(level));
-    let scaled = scale::scale_image(image, width, height, weights.scale, limit);
-    // Saturated blocks are at full scale, every other one below the limit (a mean of values
-    // below it): at the averaged image's own scale the level is full scale.
-    let d = descriptor_at(
-        &Image::linear(&scaled),
-        weights,
-        saturation.map(|_| 1.0),
-        saturation,
-    )?;
+    thread_local! {
+        static SCALED: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    let d = SCALED.with_borrow_mut(|scaled| {
+        scale::scale_image_into(image, width, height, weights.scale, limit, scaled);
+        // Saturated blocks are at full scale, every other one below the limit (a mean of
+        // values below it): at the averaged image's own scale the level is full scale.
+        descriptor_at(
+            &Image::linear(scaled),
+            weights,
+            saturation.map(|_| 1.0),
+            saturation,
+        )
+    })?;
     let s = weights.scale;
     Ok(Descriptor {
         textured_sky: (d.textured_sky.0, d.textured_sky.1.map(|b| b.map(|v| v * s))),

@@ -115,17 +115,36 @@ pub(super) fn scale_image(
     scale: usize,
     limit: Option<f32>,
 ) -> Vec<f32> {
+    let mut out = Vec::new();
+    scale_image_into(image, width, height, scale, limit, &mut out);
+    out
+}
+
+/// [`scale_image`] into `out` (resized), so that a thread estimating a series reuses one
+/// buffer: a fresh one is page-faulted and cleared on every image.
+pub(super) fn scale_image_into(
+    image: &Image<'_>,
+    width: usize,
+    height: usize,
+    scale: usize,
+    limit: Option<f32>,
+    out: &mut Vec<f32>,
+) {
     let (w, h) = scaled_size(width, height, scale);
-    let mut out = vec![0.0f32; w * h];
+    out.resize(w * h, 0.0);
     if w == 0 {
-        return out;
+        return;
+    }
+    // Row units to linear fractions of full scale, and the block's mean.
+    let unit = 1.0 / (image.full_scale() * (scale * scale) as f32);
+    if let Some(levels) = image.linear_bytes() {
+        scale_bytes(levels, width, w, scale, limit, unit, out);
+        return;
     }
     let mut row = vec![0.0f32; width];
     // Per image column: the sum and the brightest value of the block row's pixels, each a
     // contiguous pass the compiler vectorises; blocks are then summed across their columns.
     let (mut column_sum, mut column_peak) = (vec![0.0f32; width], vec![0.0f32; width]);
-    // Row units to linear fractions of full scale, and the block's mean.
-    let unit = 1.0 / (image.full_scale() * (scale * scale) as f32);
     for (by, block_row) in out.chunks_exact_mut(w).enumerate() {
         for (k, y) in (by * scale..(by + 1) * scale).enumerate() {
             if k == 0 {
@@ -152,7 +171,58 @@ pub(super) fn scale_image(
             };
         }
     }
-    out
+}
+
+/// [`scale_image`] of 8-bit levels that are their own row values (γ = 1, the cameras' case):
+/// the same sums in 16-bit integers (16 levels of 255 fit), 16 or 32 columns to an
+/// instruction, and the block rows' peaks as bytes.
+fn scale_bytes(
+    levels: &[u8],
+    width: usize,
+    w: usize,
+    scale: usize,
+    limit: Option<f32>,
+    unit: f32,
+    out: &mut [f32],
+) {
+    // A level is at or above the limit (row units = levels) from this level up.
+    let clip = limit.map(|l| l.max(0.0).ceil().min(256.0) as u16);
+    let mut column_sum = vec![0u16; width];
+    let mut column_peak = vec![0u8; if clip.is_some() { width } else { 0 }];
+    let mut block_sum = vec![0u16; w];
+    for (by, block_row) in out.chunks_exact_mut(w).enumerate() {
+        column_sum.fill(0);
+        column_peak.fill(0);
+        for y in by * scale..(by + 1) * scale {
+            let row = &levels[y * width..(y + 1) * width];
+            for (sum, &v) in column_sum.iter_mut().zip(row) {
+                *sum += u16::from(v);
+            }
+            for (peak, &v) in column_peak.iter_mut().zip(row) {
+                *peak = (*peak).max(v);
+            }
+        }
+        // Across each block's columns, one column offset at a time (a strided pass each).
+        block_sum.fill(0);
+        for k in 0..scale {
+            for (b, &c) in block_sum
+                .iter_mut()
+                .zip(column_sum[k..].iter().step_by(scale))
+            {
+                *b += c;
+            }
+        }
+        for (value, &sum) in block_row.iter_mut().zip(&block_sum) {
+            *value = f32::from(sum) * unit;
+        }
+        if let Some(c) = clip {
+            for (value, peaks) in block_row.iter_mut().zip(column_peak.chunks_exact(scale)) {
+                if peaks.iter().any(|&p| u16::from(p) >= c) {
+                    *value = 1.0;
+                }
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -179,6 +249,17 @@ mod tests {
         let expect = [25.0, 45.0, 1.0, 251.25].map(|v: f32| v / 255.0);
         for (b, e) in binned.iter().zip(expect) {
             assert!((b - e).abs() < 1e-7, "{binned:?}");
+        }
+        // The byte path (used here) and the f32 path of linear values give the same blocks.
+        let linear_values: Vec<f32> = [
+            10u8, 20, 30, 40, 99, 30, 40, 50, 60, 99, 0, 0, 250, 255, 99, 0, 4, 250, 250, 99,
+        ]
+        .iter()
+        .map(|&v| f32::from(v) / 255.0)
+        .collect();
+        let via_f32 = scale_image(&Image::linear(&linear_values), 5, 4, 2, None);
+        for (a, b) in binned.iter().zip(&via_f32) {
+            assert!((a - b).abs() < 1e-7, "{binned:?} vs {via_f32:?}");
         }
         // With a clip at 255 the bottom-right block is saturated.
         let clipped = scale_image(&linear, 5, 4, 2, Some(linear.saturation_limit(1.0)));
