@@ -409,6 +409,18 @@ mod tests {
         assert!(message.contains("absent.tif' does not exist"), "{message}");
     }
 
+    /// Issue 14: the descriptor's scale is a number or a word, passed on as written.
+    #[test]
+    fn the_scale_is_a_block_size_or_auto() {
+        let dir = tempfile::tempdir().unwrap();
+        for (value, passed) in [("4", "4"), ("\"auto\"", "auto")] {
+            let text = format!("{MINIMAL}\n[visibility]\nscale = {value}\n");
+            let config = Config::read(&write(dir.path(), &text)).unwrap();
+            let scale = config.site.visibility.scale.unwrap();
+            assert_eq!(scale.get_ref().to_string(), passed);
+        }
+    }
+
     #[test]
     fn two_camera_sources_are_refused() {
         let dir = tempfile::tempdir().unwrap();

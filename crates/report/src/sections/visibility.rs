@@ -117,8 +117,21 @@ fn model_facts(file: &ModelFile) -> Vec<(&'static str, Html)> {
     limit.push(Html::text(" (above it V cannot be told from infinity)"));
     rows.push(("Measurable limit", limit));
     let [w, h] = file.image_size;
+    let scale = file.inputs.scale;
     let mut pixels = int(file.weighted_pixels as u64);
-    pixels.push(Html::text(&format!(" of {w} × {h}")));
+    pixels.push(Html::text(&if scale > 1 {
+        format!(" blocks of {scale} × {scale} pixels, of {w} × {h} pixels")
+    } else {
+        format!(" of {w} × {h}")
+    }));
+    rows.push((
+        "Descriptor scale",
+        Html::text(&if scale > 1 {
+            format!("images averaged over {scale} × {scale} pixel blocks")
+        } else {
+            "full resolution".to_string()
+        }),
+    ));
     rows.push(("Weighted pixels", pixels));
     rows
 }
