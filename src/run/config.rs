@@ -154,6 +154,7 @@ pub struct VisibilitySection {
     pub sky_region: Value<[u32; 4]>,
     pub gamma: Value<f64>,
     pub scale: Value<ScaleKey>,
+    pub clear_light: Value<String>,
 }
 
 /// `scale = "auto"` or a block size, `scale = 4`.

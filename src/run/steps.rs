@@ -519,6 +519,7 @@ fn plan_visibility(
         .switch("--fit-eta", "fit_eta", &v.fit_eta)
         .switch("--fit-truncation", "fit_truncation", &v.fit_truncation)
         .opt("--scale", "scale", &v.scale)
+        .opt("--clear-light", "clear_light", &v.clear_light)
         .opt(
             "--fit-max-visibility",
             "fit_max_visibility",

@@ -10,14 +10,20 @@ use sitecast_visibility::calibration::{
     calibrate_fog_free, calibrate_labelled_distribution, calibrate_labelled_with, Calibration,
     Labelled,
 };
-use sitecast_visibility::contrast::scale::{scale_maps, scales_for, SCALES};
+use sitecast_visibility::contrast::scale::{scale_maps, scale_normals, scales_for, SCALES};
 use sitecast_visibility::contrast::{Descriptor, Saturation, SeriesCheck, Weights};
+use sitecast_visibility::fog_light::ClearLight;
+use sitecast_visibility::lambertian::sample_pixels;
 use sitecast_visibility::measure::{
     detect_series_saturation, measure, measure_with_gradient, read_lambertian, DepthInputs,
 };
 use sitecast_visibility::model::{DepthModel, KOSCHMIEDER, V_MIN_M};
 use sitecast_visibility::model_file::{CalibrationMode, ModelFile, ModelInputs};
+use sitecast_visibility::raster::{grid_to_true_north, read_normals};
 use sitecast_visibility::series::{SeriesIndex, SeriesRow};
+use sitecast_visibility::sky::PerezParameters;
+use sitecast_visibility::sun::{sun_position, Site, SunOptions};
+use sitecast_visibility::Direction;
 
 use crate::failure::Failure;
 use crate::progress::Ui;
@@ -79,6 +85,15 @@ pub struct CalibrateArgs {
     /// the clear-sky images of --index.
     #[arg(long)]
     clear_index: Option<PathBuf>,
+    /// Fog-free mode, pixel-wise model: the light the clear-sky contrasts are taken in.
+    /// measured (the default): as the images show them. model: each clear image's per-pixel
+    /// energies are first turned into those of fog light — the sun's direct light and the
+    /// clear sky's, from the surfaces' normals, the sun's position and the Perez sky, against
+    /// fog's uniform light (docs/contrast-descriptor.md § 5c); for sunny clear-sky images
+    /// (overcast ones are already lit diffusely); needs the camera's pose and the depth
+    /// folder's normals.tif.
+    #[arg(long, value_enum, default_value_t = ClearLightChoice::Measured)]
+    clear_light: ClearLightChoice,
     /// Visibility on clear-sky images when the index does not give it, metres.
     #[arg(long, default_value_t = 30_000.0)]
     clear_visibility: f64,
@@ -128,6 +143,12 @@ impl Kind {
             Kind::Pixelwise => "pixelwise",
         }
     }
+}
+
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum ClearLightChoice {
+    Model,
+    Measured,
 }
 
 /// `--scale`: one block size, or the best of [`SCALES`].
@@ -281,10 +302,12 @@ fn pixel_masses(
     range: &[f32],
     weights: &Weights,
     gamma: f32,
+    light: Option<&FogLight>,
     ui: &Ui,
-) -> Vec<f64> {
+) -> (Vec<f64>, Vec<f64>) {
     let n = weights.weights().len();
-    let (ea, aa) = fold_pixel_energies(sources, range, weights, gamma, ui);
+    let folded = fold_pixel_energies(sources, range, weights, gamma, light, ui);
+    let (ea, aa) = (folded.ea, folded.aa);
     let w = |i: usize| f64::from(weights.weight(i));
     let determined: Vec<usize> = (0..n).filter(|&i| w(i) > 0.0 && aa[i] >= 1.0).collect();
     let fitted = |i: usize| ea[i] / aa[i];
@@ -298,7 +321,8 @@ fn pixel_masses(
     } else {
         let step = clear.len().div_ceil(PRIOR_CLEAR_IMAGES).max(1);
         let sample: Vec<(&SeriesRow, f64)> = clear.iter().step_by(step).copied().collect();
-        let (ec, ac) = fold_pixel_energies(&sample, range, weights, gamma, ui);
+        let clear_fold = fold_pixel_energies(&sample, range, weights, gamma, None, ui);
+        let (ec, ac) = (clear_fold.ea, clear_fold.aa);
         let clear_energy: Vec<f64> = (0..n)
             .map(|i| {
                 if ac[i] > 0.0 {
@@ -317,56 +341,148 @@ fn pixel_masses(
             mean_prior()
         }
     };
-    (0..n)
+    let masses = (0..n)
         .map(|i| {
             let c = (ea[i] + PIXEL_PRIOR_IMAGES * prior[i]) / (aa[i] + PIXEL_PRIOR_IMAGES);
             w(i) * c.max(0.0)
         })
-        .collect()
+        .collect();
+    (masses, folded.contrasts)
+}
+
+/// What [`fold_pixel_energies`] sums.
+struct Folded {
+    /// Per pixel, Σₖ eᵢₖ aᵢₖ.
+    ea: Vec<f64>,
+    /// Per pixel, Σₖ aᵢₖ².
+    aa: Vec<f64>,
+    /// Per image folded, its scene contrast m_s from the same energies (in fog light when a
+    /// [`FogLight`] was given).
+    contrasts: Vec<f64>,
 }
 
 /// Per pixel, Σₖ eᵢₖ aᵢₖ and Σₖ aᵢₖ² over `sources` (images with their visibility), for the
-/// least squares of [`pixel_masses`]. Images are decoded a few at a time and summed, so
-/// memory does not grow with their number.
+/// least squares of [`pixel_masses`], each image's energies turned into fog light's first when
+/// `light` is given (images taken with the sun down are then left out). Images are decoded a
+/// few at a time and summed, so memory does not grow with their number.
 fn fold_pixel_energies(
     sources: &[(&SeriesRow, f64)],
     range: &[f32],
     weights: &Weights,
     gamma: f32,
+    light: Option<&FogLight>,
     ui: &Ui,
-) -> (Vec<f64>, Vec<f64>) {
+) -> Folded {
     let n = weights.weights().len();
-    let (mut ea, mut aa) = (vec![0.0f64; n], vec![0.0f64; n]);
+    let mut folded = Folded {
+        ea: vec![0.0; n],
+        aa: vec![0.0; n],
+        contrasts: Vec::new(),
+    };
+    let total_weight = weights.total();
     let bar = ui.bar(sources.len() as u64, "per-pixel contrasts");
+    let mut dark = 0usize;
     for chunk in sources.chunks(4 * rayon::current_num_threads()) {
         let measured: Vec<_> = chunk
             .par_iter()
             .map(|(r, v)| {
-                let m = measure_with_gradient(&r.path, weights, gamma).map(|(d, g)| (d, g, *v));
+                let factors = light.map(|l| l.energy_factors(r, weights));
+                let m = measure_with_gradient(&r.path, weights, gamma)
+                    .map(|(d, g)| (d, g, *v, factors));
                 bar.inc(1);
                 m
             })
             .collect();
         for m in measured {
-            let (d, g, v) = match m {
+            let (d, g, v, factors) = match m {
                 Ok(x) => x,
                 Err(e) => {
                     tracing::warn!("image skipped: {e}");
                     continue;
                 }
             };
+            let factors = match factors {
+                Some(None) => {
+                    dark += 1;
+                    continue;
+                }
+                Some(Some(f)) => Some(f),
+                None => None,
+            };
             let floor2 = d.noise_floor * d.noise_floor;
+            let mut scene = 0.0;
             for i in 0..n {
-                if weights.weight(i) > 0.0 {
+                let wi = weights.weight(i);
+                if wi > 0.0 {
                     let a = (-2.0 * KOSCHMIEDER * f64::from(range[i]) / v).exp();
-                    ea[i] += (f64::from(g[i]) - floor2) * a;
-                    aa[i] += a * a;
+                    let e = (f64::from(g[i]) - floor2)
+                        * factors.as_ref().map_or(1.0, |f| f64::from(f[i]));
+                    folded.ea[i] += e * a;
+                    folded.aa[i] += a * a;
+                    scene += f64::from(wi) * e;
                 }
             }
+            folded
+                .contrasts
+                .push((scene / total_weight).max(0.0).sqrt());
         }
     }
     bar.finish_and_clear();
-    (ea, aa)
+    if dark > 0 {
+        tracing::warn!(
+            "{dark} clear-sky images taken with the sun down left out of the fog-light model"
+        );
+    }
+    folded
+}
+
+/// What turns a clear frame's per-pixel energies into those of fog light
+/// ([`sitecast_visibility::fog_light`]): the site, the camera's sky directions (where A∞ is
+/// measured) and the surfaces' normals at the descriptor's grid.
+pub struct FogLight {
+    site: Site,
+    sky_directions: Vec<Direction>,
+    normals: Vec<[f32; 3]>,
+}
+
+impl FogLight {
+    /// The same light with the normals averaged to the descriptor's `scale` (a camera of
+    /// `depth`'s size).
+    fn at_scale(&self, depth: &DepthInputs, scale: usize) -> FogLight {
+        FogLight {
+            site: self.site,
+            sky_directions: self.sky_directions.clone(),
+            normals: if scale == 1 {
+                self.normals.clone()
+            } else {
+                scale_normals(depth.width, depth.height, scale, &self.normals)
+            },
+        }
+    }
+
+    /// Per pixel of `weights`' grid, the square of fog light's over the clear sky's at the
+    /// image's time (1 where a weighted pixel has no normal); `None` with the sun down.
+    fn energy_factors(&self, row: &SeriesRow, weights: &Weights) -> Option<Vec<f32>> {
+        let sun = sun_position(&self.site, &row.time, &SunOptions::default()).ok()?;
+        let clear = ClearLight::new(
+            &PerezParameters::CLEAR_SKY,
+            &sun.direction(),
+            &self.sky_directions,
+        )?;
+        Some(
+            self.normals
+                .iter()
+                .enumerate()
+                .map(|(i, n)| {
+                    if weights.weight(i) > 0.0 && n.iter().all(|v| v.is_finite()) {
+                        clear.fog_over_clear(n.map(f64::from)).powi(2) as f32
+                    } else {
+                        1.0
+                    }
+                })
+                .collect(),
+        )
+    }
 }
 
 /// Warns about a sky that is not the horizon sky the descriptor needs, and about images whose
@@ -499,7 +615,14 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
             args.index.display()
         )));
     }
+    let light = match (args.mode, args.clear_light, kind) {
+        (Mode::FogFree, ClearLightChoice::Model, Kind::Pixelwise) => {
+            Some(fog_light_inputs(&args, &camera, depth)?)
+        }
+        _ => None,
+    };
     let job = Job {
+        light,
         args: &args,
         kind,
         inputs: &inputs,
@@ -604,6 +727,40 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The site, the camera's sky directions and the world normals (true north) the fog-light
+/// model needs.
+fn fog_light_inputs(
+    args: &CalibrateArgs,
+    camera: &CameraFile,
+    depth: &DepthInputs,
+) -> Result<FogLight, Failure> {
+    let why = "--clear-light model";
+    let Some(pose) = &camera.pose else {
+        return Err(Failure::usage(format!(
+            "{why} needs the camera's pose: '{}' has none",
+            args.camera.display()
+        )));
+    };
+    let (lat, lon, height, convergence) =
+        super::pose_site(&pose.crs, pose.pose.centre(), &args.camera)?;
+    let site = Site::new(lat, lon, height.clamp(-1000.0, 10000.0))
+        .map_err(|e| Failure::usage(format!("camera '{}': {e}", args.camera.display())))?;
+    let sample = sample_pixels(&depth.sky, FOG_LIGHT_SKY_SAMPLES);
+    let (_, sky) = super::sky_directions(camera, &pose.pose, &sample, convergence);
+    let path = depth.dir.join("normals.tif");
+    let mut normals = read_normals(&path, depth.width as u32, depth.height as u32)
+        .map_err(|e| Failure::usage(format!("{why} needs the surfaces' normals: {e}")))?;
+    grid_to_true_north(&mut normals, convergence);
+    Ok(FogLight {
+        site,
+        sky_directions: sky,
+        normals,
+    })
+}
+
+/// Sky pixels whose Perez luminance gives the clear sky at the horizon (A∞'s).
+const FOG_LIGHT_SKY_SAMPLES: usize = 256;
+
 /// One calibration's inputs, shared by the scales it is tried at.
 struct Job<'a> {
     args: &'a CalibrateArgs,
@@ -614,6 +771,8 @@ struct Job<'a> {
     clear: &'a [&'a SeriesRow],
     clear_rows: &'a [&'a SeriesRow],
     clear_visibility: f64,
+    /// The fog-light model at full resolution, when asked for.
+    light: Option<FogLight>,
 }
 
 impl Job<'_> {
@@ -629,6 +788,7 @@ impl Job<'_> {
         )?;
         // ψ; for the pixel-wise model, each pixel's own contrast at V = ∞: from the clear-sky
         // images (fog-free), or fitted on the labelled images (labelled).
+        let mut fog_light_contrasts = None;
         let depth_model = match self.kind {
             Kind::Fitted => None,
             Kind::Pixelwise => {
@@ -647,7 +807,22 @@ impl Job<'_> {
                     Mode::Labelled => with_visibility(self.clear_rows, cv),
                 };
                 let range = self.inputs.range_at(scale);
-                let mass = pixel_masses(&sources, &prior_rows, &range, &weights, args.gamma, ui);
+                let light = match (&self.light, args.mode) {
+                    (Some(light), Mode::FogFree) => Some(light.at_scale(&self.inputs.depth, scale)),
+                    _ => None,
+                };
+                let (mass, contrasts) = pixel_masses(
+                    &sources,
+                    &prior_rows,
+                    &range,
+                    &weights,
+                    args.gamma,
+                    light.as_ref(),
+                    ui,
+                );
+                if light.is_some() {
+                    fog_light_contrasts = Some(contrasts);
+                }
                 Some(DepthModel::pixelwise(&range, &mass).ok_or_else(|| {
                     Failure::usage(
                         "no weighted pixel has any contrast: the pixel-wise model is empty",
@@ -708,7 +883,8 @@ impl Job<'_> {
             ),
             (Mode::FogFree, None) => return Err(fitted_needs_labels()),
             (Mode::FogFree, Some(depth_model)) => {
-                let contrasts: Vec<f64> = samples.iter().map(|s| s.scene_contrast).collect();
+                let contrasts: Vec<f64> = fog_light_contrasts
+                    .unwrap_or_else(|| samples.iter().map(|s| s.scene_contrast).collect());
                 calibrate_fog_free(depth_model, &contrasts, self.clear_visibility)
             }
         }

@@ -144,6 +144,27 @@ fn calibrate_series(
     out: &Path,
     extra: &[&str],
 ) -> std::process::Output {
+    calibrate_with_camera(
+        &site("camera.json"),
+        images,
+        index,
+        depth,
+        lambertian,
+        out,
+        extra,
+    )
+}
+
+/// [`calibrate_series`] with another camera file.
+fn calibrate_with_camera(
+    camera: &Path,
+    images: &Path,
+    index: &Path,
+    depth: &Path,
+    lambertian: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> std::process::Output {
     let mut args: Vec<std::ffi::OsString> = vec![
         "visibility".into(),
         "calibrate".into(),
@@ -152,7 +173,7 @@ fn calibrate_series(
         "--index".into(),
         index.into(),
         "--camera".into(),
-        site("camera.json").into(),
+        camera.into(),
         "--depth".into(),
         depth.into(),
         "--lambertian".into(),
@@ -324,6 +345,52 @@ fn issue_14_the_default_calibration_fits_the_contrast_by_depth_at_a_chosen_scale
         &dir.path().join("bad.json"),
         &["--mode", "fog-free", "--model", "fitted"],
     ));
+}
+
+/// Issue 14, point 5: fog-free calibration with the clear-sky contrasts turned into fog light
+/// by the sun-and-sky model. The series' clear images are taken in the morning sun, so the
+/// model takes part of their contrast for direct sunlight, which fog removes: the contrast
+/// scale comes out lower than with the contrasts as measured. Without a camera pose there is
+/// no sun to place: bad input.
+#[test]
+fn issue_14_fog_free_calibration_takes_the_sunlight_out_of_clear_contrasts() {
+    let dir = tempfile::tempdir().unwrap();
+    let (images, index, depth, lambertian) = series(dir.path(), 30);
+    let scale_of = |light: &str| {
+        let out = dir.path().join(format!("{light}.json"));
+        let args = ["--mode", "fog-free", "--scale", "1", "--clear-light", light];
+        assert_success(&calibrate_series(
+            &images,
+            &index,
+            &depth,
+            &lambertian,
+            &out,
+            &args,
+        ));
+        json(&out)["calibration"]["model"]["contrast_scale"]
+            .as_f64()
+            .unwrap()
+    };
+    let (modelled, measured) = (scale_of("model"), scale_of("measured"));
+    assert!(
+        modelled < 0.9 * measured && modelled > 0.05 * measured,
+        "Δρ̄ {modelled} with the light model, {measured} as measured"
+    );
+    let mut camera = json(&site("camera.json"));
+    camera.as_object_mut().unwrap().remove("pose");
+    let unposed = dir.path().join("unposed.json");
+    std::fs::write(&unposed, camera.to_string()).unwrap();
+    let out = calibrate_with_camera(
+        &unposed,
+        &images,
+        &index,
+        &depth,
+        &lambertian,
+        &dir.path().join("bad.json"),
+        &["--mode", "fog-free", "--clear-light", "model"],
+    );
+    assert_bad_input(&out);
+    assert!(stderr(&out).contains("pose"), "{}", stderr(&out));
 }
 
 /// The simulator's series of the fixture site, its Lambertian map scored against the

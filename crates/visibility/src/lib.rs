@@ -72,6 +72,7 @@ pub mod contrast;
 pub mod direction;
 mod error;
 pub mod evaluation;
+pub mod fog_light;
 pub mod lambertian;
 pub mod lambertian_profiles;
 pub mod measure;

@@ -93,6 +93,35 @@ pub fn scale_maps(
     out
 }
 
+/// Unit surface normals of a `width` × `height` camera averaged over blocks of `scale`²
+/// pixels and renormalised; NaN where any pixel of the block has none.
+pub fn scale_normals(
+    width: usize,
+    height: usize,
+    scale: usize,
+    normals: &[[f32; 3]],
+) -> Vec<[f32; 3]> {
+    let (w, h) = scaled_size(width, height, scale);
+    let mut out = vec![[f32::NAN; 3]; w * h];
+    for by in 0..h {
+        for bx in 0..w {
+            let mut sum = [0.0f32; 3];
+            for y in by * scale..(by + 1) * scale {
+                for n in &normals[y * width + bx * scale..y * width + (bx + 1) * scale] {
+                    for (s, v) in sum.iter_mut().zip(n) {
+                        *s += v;
+                    }
+                }
+            }
+            let norm = sum.iter().map(|v| v * v).sum::<f32>().sqrt();
+            if norm > 0.0 && norm.is_finite() {
+                out[by * w + bx] = sum.map(|v| v / norm);
+            }
+        }
+    }
+    out
+}
+
 /// A rectangle `[x0, y0, x1, y1)` of image pixels in averaged pixels: the blocks wholly
 /// inside it; `None` when none is.
 pub fn scale_region([x0, y0, x1, y1]: [usize; 4], scale: usize) -> Option<[usize; 4]> {
@@ -293,6 +322,13 @@ mod tests {
         assert!(m.range[0].is_nan() && m.range[1].is_nan());
         assert_eq!(m.range[2], 100.0 + (8.0 + 9.0 + 12.0 + 13.0) / 4.0);
         assert_eq!(m.lambertian[3], 0.375);
+        let mut normals = vec![[0.0, 0.0, 1.0f32]; w * h];
+        normals[1] = [1.0, 0.0, 0.0];
+        normals[15] = [f32::NAN; 3];
+        let n = scale_normals(w, h, 2, &normals);
+        let s = 1.0 / 10f32.sqrt();
+        assert!((n[0][0] - s).abs() < 1e-6 && (n[0][2] - 3.0 * s).abs() < 1e-6);
+        assert!(n[3][0].is_nan() && n[1] == [0.0, 0.0, 1.0]);
         assert_eq!(scale_region([1, 0, 4, 4], 2), Some([1, 0, 2, 2]));
         assert_eq!(scale_region([1, 0, 3, 4], 2), None);
         assert_eq!(scales_for(640), vec![1, 2, 4]);
