@@ -23,7 +23,7 @@ use sitecast_visibility::raster::{grid_to_true_north, read_normals};
 use sitecast_visibility::series::{SeriesIndex, SeriesRow};
 use sitecast_visibility::sky::PerezParameters;
 use sitecast_visibility::sun::{sun_position, Site, SunOptions};
-use sitecast_visibility::Direction;
+use sitecast_visibility::{pearson_r, Direction};
 
 use crate::failure::Failure;
 use crate::progress::Ui;
@@ -382,6 +382,8 @@ fn fold_pixel_energies(
     let total_weight = weights.total();
     let bar = ui.bar(sources.len() as u64, "per-pixel contrasts");
     let mut dark = 0usize;
+    // Per image: its surfaces' mean direct-sun factor, and its measured scene contrast.
+    let mut sunlit: Vec<(f64, f64)> = Vec::new();
     for chunk in sources.chunks(4 * rayon::current_num_threads()) {
         let measured: Vec<_> = chunk
             .par_iter()
@@ -406,7 +408,10 @@ fn fold_pixel_energies(
                     dark += 1;
                     continue;
                 }
-                Some(Some(f)) => Some(f),
+                Some(Some((f, direct))) => {
+                    sunlit.push((direct, d.scene_contrast()));
+                    Some(f)
+                }
                 None => None,
             };
             let floor2 = d.noise_floor * d.noise_floor;
@@ -415,8 +420,8 @@ fn fold_pixel_energies(
                 let wi = weights.weight(i);
                 if wi > 0.0 {
                     let a = (-2.0 * KOSCHMIEDER * f64::from(range[i]) / v).exp();
-                    let e = (f64::from(g[i]) - floor2)
-                        * factors.as_ref().map_or(1.0, |f| f64::from(f[i]));
+                    let f = factors.as_ref().map_or(1.0, |f| f64::from(f[i]));
+                    let e = (f64::from(g[i]) - floor2) * f;
                     folded.ea[i] += e * a;
                     folded.aa[i] += a * a;
                     scene += f64::from(wi) * e;
@@ -433,7 +438,36 @@ fn fold_pixel_energies(
             "{dark} clear-sky images taken with the sun down left out of the fog-light model"
         );
     }
+    if light.is_some() {
+        warn_unless_sunny(&sunlit);
+    }
     folded
+}
+
+/// Below this correlation between the surfaces' mean direct-sun factor and the contrast
+/// measured, the clear images show no direct sunlight (site-b's sunny days: 0.42; the
+/// highway's overcast ones: −0.01).
+const SUNNY_MIN_CORRELATION: f64 = 0.2;
+
+/// Warns when the clear images' contrast does not follow the direct sunlight the fog-light
+/// model predicts for them: overcast images are lit diffusely already, and the model would
+/// take out sunlight they never had.
+fn warn_unless_sunny(sunlit: &[(f64, f64)]) {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    let (predicted, measured): (Vec<f64>, Vec<f64>) = sunlit.iter().copied().unzip();
+    if let Some(r) = pearson_r(&predicted, &measured) {
+        if r < SUNNY_MIN_CORRELATION {
+            // Once, whatever the scales tried.
+            ONCE.call_once(|| {
+                tracing::warn!(
+                    "the clear-sky images' contrast does not follow the direct sunlight on \
+                     their surfaces (r = {r:.2} < {SUNNY_MIN_CORRELATION}): they look overcast, \
+                     and --clear-light model assumes sunny ones; --clear-light measured may \
+                     suit them better"
+                )
+            });
+        }
+    }
 }
 
 /// What turns a clear frame's per-pixel energies into those of fog light
@@ -461,27 +495,32 @@ impl FogLight {
     }
 
     /// Per pixel of `weights`' grid, the square of fog light's over the clear sky's at the
-    /// image's time (1 where a weighted pixel has no normal); `None` with the sun down.
-    fn energy_factors(&self, row: &SeriesRow, weights: &Weights) -> Option<Vec<f32>> {
+    /// image's time (1 where a weighted pixel has no normal), and the weighted mean of the
+    /// surfaces' direct-sun factor max(0, n·s) (how much sunlight the image's contrast should
+    /// show if it was sunny); `None` with the sun down.
+    fn energy_factors(&self, row: &SeriesRow, weights: &Weights) -> Option<(Vec<f32>, f64)> {
         let sun = sun_position(&self.site, &row.time, &SunOptions::default()).ok()?;
-        let clear = ClearLight::new(
-            &PerezParameters::CLEAR_SKY,
-            &sun.direction(),
-            &self.sky_directions,
-        )?;
-        Some(
-            self.normals
-                .iter()
-                .enumerate()
-                .map(|(i, n)| {
-                    if weights.weight(i) > 0.0 && n.iter().all(|v| v.is_finite()) {
-                        clear.fog_over_clear(n.map(f64::from)).powi(2) as f32
-                    } else {
-                        1.0
-                    }
-                })
-                .collect(),
-        )
+        let sun = sun.direction();
+        let clear = ClearLight::new(&PerezParameters::CLEAR_SKY, &sun, &self.sky_directions)?;
+        let s = sun.to_enu();
+        let (mut direct, mut total) = (0.0, 0.0);
+        let factors = self
+            .normals
+            .iter()
+            .enumerate()
+            .map(|(i, n)| {
+                let w = weights.weight(i);
+                if w > 0.0 && n.iter().all(|v| v.is_finite()) {
+                    let n = n.map(f64::from);
+                    direct += f64::from(w) * (n[0] * s[0] + n[1] * s[1] + n[2] * s[2]).max(0.0);
+                    total += f64::from(w);
+                    clear.fog_over_clear(n).powi(2) as f32
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        Some((factors, if total > 0.0 { direct / total } else { 0.0 }))
     }
 }
 

@@ -350,8 +350,9 @@ fn issue_14_the_default_calibration_fits_the_contrast_by_depth_at_a_chosen_scale
 /// Issue 14, point 5: fog-free calibration with the clear-sky contrasts turned into fog light
 /// by the sun-and-sky model. The series' clear images are taken in the morning sun, so the
 /// model takes part of their contrast for direct sunlight, which fog removes: the contrast
-/// scale comes out lower than with the contrasts as measured. Without a camera pose there is
-/// no sun to place: bad input.
+/// scale comes out lower than with the contrasts as measured — and as the series' images carry
+/// no sunlight at all, the check that sunny clear images show it warns. Without a camera pose
+/// there is no sun to place: bad input.
 #[test]
 fn issue_14_fog_free_calibration_takes_the_sunlight_out_of_clear_contrasts() {
     let dir = tempfile::tempdir().unwrap();
@@ -359,14 +360,15 @@ fn issue_14_fog_free_calibration_takes_the_sunlight_out_of_clear_contrasts() {
     let scale_of = |light: &str| {
         let out = dir.path().join(format!("{light}.json"));
         let args = ["--mode", "fog-free", "--scale", "1", "--clear-light", light];
-        assert_success(&calibrate_series(
-            &images,
-            &index,
-            &depth,
-            &lambertian,
-            &out,
-            &args,
-        ));
+        let run = calibrate_series(&images, &index, &depth, &lambertian, &out, &args);
+        assert_success(&run);
+        // The series' images are fogged without any sunlight: the model says so.
+        assert_eq!(
+            stderr(&run).contains("they look overcast"),
+            light == "model",
+            "{}",
+            stderr(&run)
+        );
         json(&out)["calibration"]["model"]["contrast_scale"]
             .as_f64()
             .unwrap()
