@@ -1,7 +1,9 @@
 //! `sitecast visibility calibrate`: fit a visibility model m(V) to an image series, with ground
 //! truth (labelled) or from clear-sky images and the 3D model alone (fog-free), into model.json.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use clap::{Args, ValueEnum};
 use rayon::prelude::*;
@@ -23,7 +25,7 @@ use sitecast_visibility::raster::{grid_to_true_north, read_normals};
 use sitecast_visibility::series::{SeriesIndex, SeriesRow};
 use sitecast_visibility::sky::PerezParameters;
 use sitecast_visibility::sun::{sun_position, Site, SunOptions};
-use sitecast_visibility::{pearson_r, Direction};
+use sitecast_visibility::pearson_r;
 
 use crate::failure::Failure;
 use crate::progress::Ui;
@@ -471,11 +473,11 @@ fn warn_unless_sunny(sunlit: &[(f64, f64)]) {
 }
 
 /// What turns a clear frame's per-pixel energies into those of fog light
-/// ([`sitecast_visibility::fog_light`]): the site, the camera's sky directions (where A∞ is
-/// measured) and the surfaces' normals at the descriptor's grid.
+/// ([`sitecast_visibility::fog_light`]): each clear image's sky and sun, computed once
+/// whatever the scales tried, and the surfaces' normals at the descriptor's grid.
 pub struct FogLight {
-    site: Site,
-    sky_directions: Vec<Direction>,
+    /// Per clear image (its index line): its clear sky, `None` with the sun down.
+    clear: Arc<HashMap<usize, Option<ClearLight>>>,
     normals: Vec<[f32; 3]>,
 }
 
@@ -484,8 +486,7 @@ impl FogLight {
     /// `depth`'s size).
     fn at_scale(&self, depth: &DepthInputs, scale: usize) -> FogLight {
         FogLight {
-            site: self.site,
-            sky_directions: self.sky_directions.clone(),
+            clear: Arc::clone(&self.clear),
             normals: if scale == 1 {
                 self.normals.clone()
             } else {
@@ -499,10 +500,7 @@ impl FogLight {
     /// surfaces' direct-sun factor max(0, n·s) (how much sunlight the image's contrast should
     /// show if it was sunny); `None` with the sun down.
     fn energy_factors(&self, row: &SeriesRow, weights: &Weights) -> Option<(Vec<f32>, f64)> {
-        let sun = sun_position(&self.site, &row.time, &SunOptions::default()).ok()?;
-        let sun = sun.direction();
-        let clear = ClearLight::new(&PerezParameters::CLEAR_SKY, &sun, &self.sky_directions)?;
-        let s = sun.to_enu();
+        let clear = self.clear.get(&row.line)?.as_ref()?;
         let (mut direct, mut total) = (0.0, 0.0);
         let factors = self
             .normals
@@ -512,7 +510,7 @@ impl FogLight {
                 let w = weights.weight(i);
                 if w > 0.0 && n.iter().all(|v| v.is_finite()) {
                     let n = n.map(f64::from);
-                    direct += f64::from(w) * (n[0] * s[0] + n[1] * s[1] + n[2] * s[2]).max(0.0);
+                    direct += f64::from(w) * clear.direct_factor(n);
                     total += f64::from(w);
                     clear.fog_over_clear(n).powi(2) as f32
                 } else {
@@ -656,7 +654,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
     }
     let light = match (args.mode, args.clear_light, kind) {
         (Mode::FogFree, ClearLightChoice::Model, Kind::Pixelwise) => {
-            Some(fog_light_inputs(&args, &camera, depth)?)
+            Some(fog_light_inputs(&args, &camera, depth, &clear)?)
         }
         _ => None,
     };
@@ -766,12 +764,14 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The site, the camera's sky directions and the world normals (true north) the fog-light
-/// model needs.
+/// The fog-light model of the clear images `clear`: their clear sky from the site (the
+/// camera's pose), the image's time and the camera's sky directions, and the world normals
+/// (true north).
 fn fog_light_inputs(
     args: &CalibrateArgs,
     camera: &CameraFile,
     depth: &DepthInputs,
+    clear: &[&SeriesRow],
 ) -> Result<FogLight, Failure> {
     let why = "--clear-light model";
     let Some(pose) = &camera.pose else {
@@ -790,9 +790,18 @@ fn fog_light_inputs(
     let mut normals = read_normals(&path, depth.width as u32, depth.height as u32)
         .map_err(|e| Failure::usage(format!("{why} needs the surfaces' normals: {e}")))?;
     grid_to_true_north(&mut normals, convergence);
+    let lights = clear
+        .par_iter()
+        .map(|r| {
+            let sun = sun_position(&site, &r.time, &SunOptions::default()).ok();
+            let light = sun.and_then(|sun| {
+                ClearLight::new(&PerezParameters::CLEAR_SKY, &sun.direction(), &sky)
+            });
+            (r.line, light)
+        })
+        .collect();
     Ok(FogLight {
-        site,
-        sky_directions: sky,
+        clear: Arc::new(lights),
         normals,
     })
 }
@@ -846,10 +855,11 @@ impl Job<'_> {
                     Mode::Labelled => with_visibility(self.clear_rows, cv),
                 };
                 let range = self.inputs.range_at(scale);
-                let light = match (&self.light, args.mode) {
-                    (Some(light), Mode::FogFree) => Some(light.at_scale(&self.inputs.depth, scale)),
-                    _ => None,
-                };
+                // Built for fog-free mode only.
+                let light = self
+                    .light
+                    .as_ref()
+                    .map(|l| l.at_scale(&self.inputs.depth, scale));
                 let (mass, contrasts) = pixel_masses(
                     &sources,
                     &prior_rows,

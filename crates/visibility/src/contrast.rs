@@ -625,11 +625,11 @@ impl Weights {
         threshold: f32,
         scale: usize,
     ) -> Result<Weights, ContrastError> {
-        check_map_sizes(width * height, lambertian, range, sky)?;
         let scale = scale.max(1);
         if scale == 1 {
             return Weights::new(width, height, lambertian, range, sky, threshold);
         }
+        check_map_sizes(width * height, lambertian, range, sky)?;
         let maps = scale::scale_maps(width, height, scale, lambertian, range, sky);
         let weights = Weights::new(
             maps.width,

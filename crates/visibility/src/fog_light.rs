@@ -123,10 +123,15 @@ impl ClearLight {
             + u * ((1.0 - v) * at(i + 1, j) + v * at(i + 1, j + 1))
     }
 
+    /// The direct-light factor max(0, n·s) of a surface of unit normal `n` (east, north, up):
+    /// the cosine of the sun's incidence on it, 0 facing away.
+    pub fn direct_factor(&self, n: [f64; 3]) -> f64 {
+        (n[0] * self.sun[0] + n[1] * self.sun[1] + n[2] * self.sun[2]).max(0.0)
+    }
+
     /// E/(π L_h) of a surface of unit normal `n` (east, north, up) under this clear sky.
     pub fn clear_over_horizon(&self, n: [f64; 3]) -> f64 {
-        let direct = self.direct_lx
-            * (n[0] * self.sun[0] + n[1] * self.sun[1] + n[2] * self.sun[2]).max(0.0);
+        let direct = self.direct_lx * self.direct_factor(n);
         let ground = GROUND_ALBEDO * self.horizontal_lx * (1.0 - n[2]) / 2.0;
         (direct + self.sky_lx(n) + ground) / self.pi_horizon
     }
