@@ -21,11 +21,11 @@ use sitecast_visibility::measure::{
 };
 use sitecast_visibility::model::{DepthModel, KOSCHMIEDER, V_MIN_M};
 use sitecast_visibility::model_file::{CalibrationMode, ModelFile, ModelInputs};
+use sitecast_visibility::pearson_r;
 use sitecast_visibility::raster::{grid_to_true_north, read_normals};
 use sitecast_visibility::series::{SeriesIndex, SeriesRow};
 use sitecast_visibility::sky::PerezParameters;
 use sitecast_visibility::sun::{sun_position, Site, SunOptions};
-use sitecast_visibility::pearson_r;
 
 use crate::failure::Failure;
 use crate::progress::Ui;
