@@ -666,6 +666,10 @@ fn print_georef(g: &GeorefResult) {
             println!("  GPS outlier {id}: {norm:.3} m");
         }
     }
+    if let (Some(r), true) = (g.camera_gps_residual_m, g.camera_position_outlier) {
+        let norm = r.iter().map(|c| c * c).sum::<f64>().sqrt();
+        println!("  GPS outlier camera_position: {norm:.3} m");
+    }
     for w in &g.warnings {
         eprintln!("warning: {w}");
     }

@@ -389,3 +389,94 @@ fn issue3_a_view_with_one_gross_outlier_keeps_its_other_corners() {
         stdout(&out)
     );
 }
+
+/// The bundled site's views.json with `edit` applied, written into `dir`.
+fn edited_site_views(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> PathBuf {
+    let mut views = read_json(&site("calibration/views.json"));
+    edit(&mut views);
+    let path = dir.join("views.json");
+    std::fs::write(&path, views.to_string()).unwrap();
+    path
+}
+
+/// `calibrate all` of `views` into `dir`: the camera's yaw and the report.
+fn calibrate_all_yaw(dir: &Path, views: &Path) -> (f64, serde_json::Value, String) {
+    let camera = dir.join("camera.json");
+    let report = dir.join("report");
+    let out = sitecast!(
+        "calibrate",
+        "all",
+        views,
+        "--crs",
+        "EPSG:2154",
+        "--out",
+        &camera,
+        "--report",
+        &report
+    );
+    assert_success(&out);
+    let yaw = read_json(&camera)["pose"]["yaw_pitch_roll_deg"][0]
+        .as_f64()
+        .unwrap();
+    (yaw, read_json(&report.join("report.json")), stdout(&out))
+}
+
+/// Issue 15, point 1: one GPS blunder turned the bundled camera (view 7's antenna 500 m east:
+/// yaw 339.3° instead of 20.5°), an antenna 5 km off gave "RMS 0.0000 px" and null σ, and
+/// the camera's own position 300 m off moved the solution 281 m. Each is now named, left out,
+/// and the camera is the clean one.
+#[test]
+fn issue15_gps_blunders_are_named_and_cannot_turn_the_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let clean_dir = dir.path().join("clean");
+    std::fs::create_dir_all(&clean_dir).unwrap();
+    let clean_views = edited_site_views(&clean_dir, |_| {});
+    let (clean_yaw, clean_report, _) = calibrate_all_yaw(&clean_dir, &clean_views);
+    assert_eq!(clean_report["georef"]["gps_outliers"], 0);
+    assert_eq!(clean_report["georef"]["camera_position_outlier"], false);
+    // (label, the coordinate moved as a JSON pointer, by how much, what must be printed)
+    let cases = [
+        (
+            "antenna 500 m",
+            "/views/7/antenna/x",
+            500.0,
+            "GPS outlier img_0008",
+        ),
+        (
+            "antenna 5 km",
+            "/views/3/antenna/y",
+            5000.0,
+            "GPS outlier img_0004",
+        ),
+        (
+            "camera 300 m",
+            "/camera_position/x",
+            300.0,
+            "GPS outlier camera_position",
+        ),
+    ];
+    for (label, pointer, delta, named) in cases {
+        let case_dir = dir.path().join(label.replace(' ', "_"));
+        std::fs::create_dir_all(&case_dir).unwrap();
+        let views = edited_site_views(&case_dir, |v| {
+            let value = v.pointer_mut(pointer).unwrap();
+            *value = serde_json::json!(value.as_f64().unwrap() + delta);
+        });
+        let (yaw, report, printed) = calibrate_all_yaw(&case_dir, &views);
+        // The clean camera's own σ(yaw) is ≈ 0.1°; the blunder's view or position left out
+        // moves it by a fraction of that.
+        assert!(
+            (yaw - clean_yaw).abs() < 0.05,
+            "{label}: yaw {yaw}° against {clean_yaw}° clean"
+        );
+        assert!(printed.contains(named), "{label}: {printed}");
+        let georef = &report["georef"];
+        let flagged = georef["gps_outliers"].as_u64().unwrap()
+            + u64::from(georef["camera_position_outlier"].as_bool().unwrap());
+        assert_eq!(flagged, 1, "{label}: {georef}");
+        assert!(
+            georef["position_std_m"][0].as_f64().unwrap() > 0.0,
+            "{label}"
+        );
+    }
+}

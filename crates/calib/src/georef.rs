@@ -14,12 +14,16 @@
 //!    in the warnings (DTMs are orthometric: ≈ 45–50 m apart in France). What was done is
 //!    recorded in the pose's `vertical_reference`. All numerics then run in a local `f64`
 //!    frame centred on the mean antenna position (Lambert-93 northings are ≈ 6.8e6 m).
-//! 2. **Closed-form start.** The antenna positions in the camera frame (board pose from the
-//!    intrinsic calibration applied to the antenna offset) are matched to the measured ones
-//!    by the least-squares rigid motion of Umeyama (1991) without scale (Kabsch), which gives
-//!    the world → camera rotation and the centre. With the camera's own GPS position, only
-//!    the rotation about that known centre is fitted. This alone is the classic two-step
-//!    route (intrinsics fixed, rigid fit), kept as [`GeorefResult::initial_camera`].
+//! 2. **Closed-form start that blunders cannot outvote.** The antenna positions in the camera
+//!    frame (board pose from the intrinsic calibration applied to the antenna offset) are
+//!    matched to the measured ones, the camera's own GPS position being one more pair (it is
+//!    the camera frame's origin): first by the least median of squares over triples of pairs
+//!    ([`crate::consensus`]), which names the pairs that disagree, then by the least-squares
+//!    rigid motion of Umeyama (1991) without scale (Kabsch) on the agreeing ones — about the
+//!    camera's GPS position when it agrees. This alone is the classic two-step route
+//!    (intrinsics fixed, rigid fit), kept as [`GeorefResult::initial_camera`]. A least-squares
+//!    fit of all pairs is pulled by a blunder in proportion to its size: one antenna 500 m off
+//!    turned the bundled camera from yaw 20.5° to 339.3° (issue 15).
 //! 3. **Joint maximum-likelihood adjustment** ([`crate::lm`], block-sparse
 //!    Levenberg–Marquardt): global parameters = the intrinsics (unless
 //!    [`GeorefOptions::joint`] is off) and the camera pose in the local world frame; one block
@@ -31,10 +35,17 @@
 //!    lack: a cy error that a per-view pose would absorb as a tilt is now contradicted by the
 //!    antennas.
 //!
+//! 4. **GPS outliers.** The pairs the consensus named are left out of the first adjustment;
+//!    then each GPS position is tested against the adjusted rest (a likelihood ratio per
+//!    antenna, a χ² of the residual for the camera's position; [`OUTLIER_SIGMAS`]), those in
+//!    and out of the solution alike, and the adjustment is solved again from the consensus
+//!    start until the set left out settles. The result is that of the same views with the
+//!    blunders deleted. With rejection off (`--keep-gps-outliers`) they are named and kept.
+//!
 //! Uncertainties are propagated from the adjustment's covariance (the a-priori σs; see
 //! [`GeorefResult::variance_factor`] to rescale), yaw/pitch/roll through a numeric Jacobian
-//! of the angle conversion. Antenna residuals larger than 4 robust standard deviations are
-//! flagged as GPS outliers and, on request, excluded before solving again.
+//! of the angle conversion. A solution that leaves a corner unprojectable, or whose normal
+//! matrix is singular (no σ), is an error, never a camera.
 
 use std::collections::HashSet;
 
@@ -43,6 +54,7 @@ use serde_json::json;
 use sitecast_camera::{CameraFile, GeoPose, Pose};
 use sitecast_geo::{Crs, Transformer};
 
+use crate::consensus::rigid_consensus;
 use crate::error::CalibError;
 use crate::intrinsics::IntrinsicsResult;
 use crate::lm::{self, BlockProblem, Evaluation, Settings};
@@ -56,7 +68,8 @@ use crate::views::{GpsPosition, ViewsFile};
 pub const DEFAULT_GPS_CRS: &str = "EPSG:4979";
 /// GPS σ used when neither the options nor the file give one, metres (RTK-class receiver).
 pub const DEFAULT_GPS_SIGMA_M: f64 = 0.02;
-/// Antenna residuals beyond this many robust standard deviations are GPS outliers.
+/// GPS positions beyond this many robust standard deviations of the adjusted rest (a
+/// likelihood ratio beyond its square) are GPS outliers.
 pub const OUTLIER_SIGMAS: f64 = 4.0;
 /// Floor of the pixel σ, pixels: noise-free synthetic corners give an intrinsic RMS of ~0,
 /// which must not become an infinite weight.
@@ -66,6 +79,11 @@ const MIN_PIXEL_SIGMA_PX: f64 = 1e-3;
 const UNPROJECTABLE_RESIDUAL: f64 = 1e3;
 /// Rounds of outlier exclusion and re-solving.
 const MAX_REJECTION_ROUNDS: usize = 5;
+/// Median of χ²₃.
+const CHI2_3_MEDIAN: f64 = 2.365_974;
+/// A view-by-view outlier statistic beyond this many times its limit is a blunder whatever the
+/// camera and intrinsics do; below, the whole adjustment is solved again to decide.
+const CLEAR_CUT: f64 = 100.0;
 
 /// How heights are brought to the site's vertical reference when PROJ cannot do it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -142,6 +160,9 @@ pub struct GeorefResult {
     pub per_view_rms_px: Vec<(String, f64)>,
     /// Adjusted camera centre − its measured GPS position (east, north, up), metres.
     pub camera_gps_residual_m: Option<[f64; 3]>,
+    /// The camera's own GPS position is a GPS outlier (and excluded from the solution if
+    /// rejection was asked), like an antenna's.
+    pub camera_position_outlier: bool,
     /// χ²/(m − n) of the adjustment: ≈ 1 when the pixel and GPS σs are right; multiply the
     /// standard deviations by its square root to use the a-posteriori noise instead.
     pub variance_factor: f64,
@@ -267,9 +288,10 @@ pub(crate) fn rigid_fit(
     Some((r, t, sv))
 }
 
-/// Standard deviations of the centre (metres) and of yaw/pitch/roll (degrees) of a
-/// world → camera pose vector `v` (left-perturbation parameters) with covariance `cov`.
-pub(crate) fn pose_uncertainty(v: &[f64; 6], cov: &Matrix6<f64>) -> ([f64; 3], [f64; 3]) {
+/// Covariance of the centre (metres) and yaw/pitch/roll (degrees) — in that order — of a
+/// world → camera pose vector `v` (left-perturbation parameters) with covariance `cov`,
+/// through a numeric Jacobian of the conversion.
+pub(crate) fn centre_and_angles_covariance(v: &[f64; 6], cov: &Matrix6<f64>) -> Matrix6<f64> {
     let state = |delta: &[f64; 6]| {
         let (r, t) = pose_from_vector(&update_pose_vector(v, delta));
         let c = -(r.inverse() * t);
@@ -292,7 +314,13 @@ pub(crate) fn pose_uncertainty(v: &[f64; 6], cov: &Matrix6<f64>) -> ([f64; 3], [
             jac[(row, k)] = diff / (2.0 * h);
         }
     }
-    let out = jac * cov * jac.transpose();
+    jac * cov * jac.transpose()
+}
+
+/// Standard deviations of the centre (metres) and of yaw/pitch/roll (degrees) of a
+/// world → camera pose vector `v` (left-perturbation parameters) with covariance `cov`.
+pub(crate) fn pose_uncertainty(v: &[f64; 6], cov: &Matrix6<f64>) -> ([f64; 3], [f64; 3]) {
+    let out = centre_and_angles_covariance(v, cov);
     let sd = |k: usize| out[(k, k)].max(0.0).sqrt();
     ([sd(0), sd(1), sd(2)], [sd(3), sd(4), sd(5)])
 }
@@ -652,7 +680,8 @@ pub fn georeference(
             antenna: a_world,
         });
     }
-    let (r_init, t_init) = closed_form_pose(&in_world, &in_camera, camera_local.as_ref())?;
+    let start = robust_start(&in_world, &in_camera, camera_local.as_ref(), sigma_gps)?;
+    let (r_init, t_init) = (start.rotation, start.translation);
 
     // (3) Joint ML adjustment.
     let base_intrinsics = intrinsic_vector(&intrinsics.model);
@@ -690,37 +719,67 @@ pub fn georeference(
         max_iterations: 200,
         ..Settings::default()
     };
-    let mut solution = lm::minimise(&problem, DVector::from_vec(global), blocks, &settings);
-    let mut excluded = vec![false; problem.views.len()];
-    let mut flags = flag_outliers(&problem, &solution, &all_antennas, &excluded, sigma_gps);
-    if options.reject_gps_outliers {
-        for _ in 0..MAX_REJECTION_ROUNDS {
-            let new: Vec<usize> = (0..flags.len())
-                .filter(|&k| flags[k] && !excluded[k])
-                .collect();
-            if new.is_empty() {
-                break;
-            }
-            for k in new {
-                excluded[k] = true;
-                problem.views[k].antenna = None;
-            }
-            if problem.views.iter().filter(|v| v.antenna.is_some()).count() < 3 {
-                return Err(invalid(
-                    "views",
-                    "fewer than 3 antenna positions are left after excluding GPS outliers; \
-                     check the GPS log and the antenna offset",
+    // Blunders found by the consensus are left out from the first solution, so they cannot
+    // pull it; then the adjusted residuals decide, and every re-solution starts again from the
+    // consensus (a solution pulled into a wrong minimum is not a start to keep).
+    let reject = options.reject_gps_outliers;
+    let mut start_outliers = Vec::with_capacity(problem.views.len());
+    let mut inliers = start.antenna_inliers.iter();
+    for view in &problem.views {
+        start_outliers.push(view.antenna.is_some() && !inliers.next().copied().unwrap_or(true));
+    }
+    let mut excluded = if reject {
+        start_outliers
+    } else {
+        vec![false; problem.views.len()]
+    };
+    let mut camera_excluded = reject && !start.camera_inlier;
+    let mut round = 0;
+    let (solution, flags, camera_flag) = loop {
+        for (view, (&all, &out)) in problem
+            .views
+            .iter_mut()
+            .zip(all_antennas.iter().zip(&excluded))
+        {
+            view.antenna = if out { None } else { all };
+        }
+        problem.camera_prior = if camera_excluded { None } else { camera_local };
+        if problem.views.iter().filter(|v| v.antenna.is_some()).count() < 3 {
+            return Err(invalid(
+                "views",
+                "fewer than 3 antenna positions are left after excluding GPS outliers; \
+                 check the GPS log and the antenna offset",
+            ));
+        }
+        let solution = lm::minimise(
+            &problem,
+            DVector::from_vec(global.clone()),
+            blocks.clone(),
+            &settings,
+        );
+        let (flags, camera_flag) = flag_outliers(
+            &mut problem,
+            &solution,
+            &all_antennas,
+            camera_local,
+            &settings,
+        );
+        let settled = flags == excluded && camera_flag == camera_excluded;
+        if !reject || settled || round == MAX_REJECTION_ROUNDS {
+            if reject && !settled {
+                warnings.push(format!(
+                    "the GPS outliers did not settle in {MAX_REJECTION_ROUNDS} rounds of \
+                     exclusion: the solution leaves out those of the last round"
                 ));
             }
-            solution = lm::minimise(
-                &problem,
-                solution.global.clone(),
-                solution.blocks.clone(),
-                &settings,
-            );
-            flags = flag_outliers(&problem, &solution, &all_antennas, &excluded, sigma_gps);
+            let flags = if reject { excluded } else { flags };
+            let camera_flag = if reject { camera_excluded } else { camera_flag };
+            break (solution, flags, camera_flag);
         }
-    }
+        excluded = flags;
+        camera_excluded = camera_flag;
+        round += 1;
+    };
 
     // Report.
     let nf = problem.free.len();
@@ -743,12 +802,12 @@ pub fn georeference(
             (p, a, k_std)
         }
         None => {
-            warnings.push(
-                "the adjustment's normal matrix is singular: no standard deviations (the \
-                 views do not determine every parameter; add views or hold intrinsics fixed)"
-                    .into(),
-            );
-            ([f64::NAN; 3], [f64::NAN; 3], [f64::NAN; INTRINSIC_DIM])
+            return Err(invalid(
+                "views",
+                "the adjustment's normal matrix is singular, so the pose has no standard \
+                 deviation: the views do not determine every parameter (add views spread \
+                 over the field of view and in depth, or hold intrinsics fixed)",
+            ))
         }
     };
     let model = if nf > 0 {
@@ -767,9 +826,15 @@ pub fn georeference(
         let ss: f64 = vals.iter().map(|r| r * r).sum();
         let pairs = vals.len() / 2;
         if res.len() != vals.len() {
-            warnings.push(format!(
-                "view \"{}\": some corners cannot be projected by the adjusted camera",
-                view.id
+            return Err(invalid(
+                format!("view \"{}\"", view.id),
+                format!(
+                    "{} of its {} corners cannot be projected by the adjusted camera (behind \
+                     it or outside its lens model): the adjustment found no camera that sees \
+                     the target; check the GPS positions, their CRS and the antenna offset",
+                    (res.len() - vals.len()) / 2,
+                    res.len() / 2
+                ),
             ));
         }
         sum_sq += ss;
@@ -798,11 +863,16 @@ pub fn georeference(
     }
     let camera_gps_residual_m = camera_local.map(|c| {
         let r = centre_local - c;
-        if r.norm() > OUTLIER_SIGMAS * sigma_gps * 3f64.sqrt() {
+        if camera_flag {
             warnings.push(format!(
-                "the adjusted camera centre is {:.3} m from its GPS position \
-                 (camera_position): check that position and its CRS",
-                r.norm()
+                "GPS outlier beyond {OUTLIER_SIGMAS} robust σ at the camera's own position \
+                 (camera_position): {:.3} m from the adjusted centre; {}",
+                r.norm(),
+                if reject {
+                    "excluded from the solution"
+                } else {
+                    "kept in the solution; check that position and its CRS"
+                }
             ));
         }
         [r.x, r.y, r.z]
@@ -847,6 +917,7 @@ pub fn georeference(
         rms_px,
         per_view_rms_px,
         camera_gps_residual_m,
+        camera_position_outlier: camera_flag,
         variance_factor: solution.variance_factor(),
         warnings,
     })
@@ -886,6 +957,67 @@ fn closed_form_pose(
     Ok((r, t))
 }
 
+/// The adjustment's start, and which GPS positions agree with it.
+struct Start {
+    rotation: Rotation3<f64>,
+    translation: Vector3<f64>,
+    /// Per antenna (in the order given): consistent with the start.
+    antenna_inliers: Vec<bool>,
+    /// The camera's own GPS position is consistent with the start (true without one).
+    camera_inlier: bool,
+}
+
+/// World → camera pose that GPS blunders cannot outvote: the least-median rigid fit
+/// ([`rigid_consensus`]) of the antennas' world positions, and the camera's own GPS position
+/// as one more pair (it is the camera frame's origin), onto their camera-frame positions; then
+/// [`closed_form_pose`] on the agreeing ones, about the camera's position when it agrees.
+/// With only three antennas and no camera position nothing can vote: all are used.
+fn robust_start(
+    world: &[Vector3<f64>],
+    camera: &[Vector3<f64>],
+    centre: Option<&Vector3<f64>>,
+    sigma_gps: f64,
+) -> Result<Start, CalibError> {
+    let mut src = world.to_vec();
+    let mut dst = camera.to_vec();
+    if let Some(c) = centre {
+        src.push(*c);
+        dst.push(Vector3::zeros());
+    }
+    let (antenna_inliers, camera_inlier) = match rigid_consensus(&src, &dst, sigma_gps) {
+        Some(fit) => {
+            let camera_inlier = centre.is_none() || fit.inliers[world.len()];
+            (fit.inliers[..world.len()].to_vec(), camera_inlier)
+        }
+        None => (vec![true; world.len()], true),
+    };
+    let (w, c): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = world
+        .iter()
+        .zip(camera)
+        .zip(&antenna_inliers)
+        .filter(|(_, &keep)| keep)
+        .map(|((w, c), _)| (*w, *c))
+        .unzip();
+    if w.len() < 3 {
+        return Err(invalid(
+            "views",
+            format!(
+                "only {} of the {} antenna positions agree on one camera pose: the GPS \
+                 positions are mostly wrong, or the antenna offset or gps_crs is",
+                w.len(),
+                world.len()
+            ),
+        ));
+    }
+    let (rotation, translation) = closed_form_pose(&w, &c, centre.filter(|_| camera_inlier))?;
+    Ok(Start {
+        rotation,
+        translation,
+        antenna_inliers,
+        camera_inlier,
+    })
+}
+
 /// Target → world pose vector from world → camera (R, t) and target → camera.
 fn board_in_world(
     r_cam: &Rotation3<f64>,
@@ -909,36 +1041,194 @@ fn antenna_residual(
     rb * problem.antenna_offset.coords + tb - measured
 }
 
-/// Flags antennas whose residual exceeds [`OUTLIER_SIGMAS`] robust standard deviations:
-/// σ = max(GPS σ, 1.4826 × median |coordinate residual| of the antennas in use), so that one
-/// gross error cannot hide itself by inflating the scale.
+/// Flags the GPS positions that the rest of the adjustment contradicts, by a likelihood-ratio
+/// test per antenna (Baarda's data snooping): twice the cost difference of the adjustment with
+/// and without the antenna follows χ²₃ when its GPS position is right. The ratio is first
+/// taken view by view — the view's target pose fitted, the camera and intrinsics held, to its
+/// corners and antenna, then to its corners alone from there (a small distant target's tilt is
+/// ambiguous from its corners; the antenna picks the branch) — and where that is not clear-cut
+/// (below [`CLEAR_CUT`] times the limit) the whole adjustment is solved again without (or
+/// with) the antenna, the camera and intrinsics free. A blunder is a ratio beyond
+/// [`OUTLIER_SIGMAS`]² times the robust variance factor s² = max(1, median / 2.366) of the
+/// antennas in the solution, so that an understated GPS σ does not flag every antenna. Antennas
+/// in and out of the solution are judged alike, so one wrongly left out comes back. The
+/// camera's own GPS position is judged on its residual r = adjusted centre − measured, of
+/// covariance G − Σ while it is in the solution (G = s² σ²_GPS I, Σ the adjusted centre's
+/// covariance) and G + Σ while it is out: a blunder when rᵀ C⁻¹ r exceeds [`OUTLIER_SIGMAS`]².
 fn flag_outliers(
-    problem: &Adjustment,
+    problem: &mut Adjustment,
     solution: &lm::Solution,
     antennas: &[Option<Vector3<f64>>],
-    excluded: &[bool],
-    sigma_gps: f64,
-) -> Vec<bool> {
-    let residuals: Vec<Option<Vector3<f64>>> = antennas
+    camera_gps: Option<Vector3<f64>>,
+    settings: &Settings,
+) -> (Vec<bool>, bool) {
+    let statistics: Vec<Option<f64>> = antennas
         .iter()
-        .zip(&solution.blocks)
-        .map(|(a, b)| a.map(|a| antenna_residual(problem, b, &a)))
+        .enumerate()
+        .map(|(i, a)| {
+            let measured = (*a)?;
+            let block = &solution.blocks[i];
+            let (with, pose) = fit_view_pose(problem, &solution.global, i, block, Some(measured))?;
+            let (without, _) = fit_view_pose(problem, &solution.global, i, &pose, None)?;
+            Some((with - without).max(0.0))
+        })
         .collect();
-    let mut abs: Vec<f64> = residuals
+    let mut in_solution: Vec<f64> = statistics
         .iter()
-        .zip(excluded)
-        .filter(|(_, &e)| !e)
-        .filter_map(|(r, _)| *r)
-        .flat_map(|r| [r.x.abs(), r.y.abs(), r.z.abs()])
+        .zip(&problem.views)
+        .filter(|(_, v)| v.antenna.is_some())
+        .filter_map(|(t, _)| *t)
         .collect();
-    abs.sort_by(f64::total_cmp);
-    let median = abs.get(abs.len() / 2).copied().unwrap_or(0.0);
-    let sigma = sigma_gps.max(1.4826 * median);
-    residuals
+    in_solution.sort_by(f64::total_cmp);
+    let median = in_solution
+        .get(in_solution.len() / 2)
+        .copied()
+        .unwrap_or(0.0);
+    let variance_factor = (median / CHI2_3_MEDIAN).max(1.0);
+    let limit = OUTLIER_SIGMAS * OUTLIER_SIGMAS * variance_factor;
+    let flags = statistics
         .iter()
-        .zip(excluded)
-        .map(|(r, &e)| e || r.is_some_and(|r| r.norm() > OUTLIER_SIGMAS * sigma))
-        .collect()
+        .enumerate()
+        .map(|(k, t)| match (antennas[k], *t) {
+            (None, _) => false,
+            // Corners that no longer fit a pose cannot vouch for the antenna.
+            (Some(_), None) => true,
+            (Some(_), Some(t)) if t <= limit => false,
+            (Some(a), Some(t)) if t < CLEAR_CUT * limit => {
+                adjusted_likelihood_ratio(problem, solution, k, a, settings) > limit
+            }
+            (Some(_), Some(_)) => true,
+        })
+        .collect();
+    let camera_flag = camera_gps.is_some_and(|measured| {
+        let nf = problem.free.len();
+        let v: [f64; 6] = std::array::from_fn(|k| solution.global[nf + k]);
+        let (rc, tc) = pose_from_vector(&v);
+        let r = -(rc.inverse() * tc) - measured;
+        let centre_cov = solution.global_covariance.as_ref().map(|cov| {
+            let pose_cov: Matrix6<f64> = cov.fixed_view::<6, 6>(nf, nf).into_owned();
+            centre_and_angles_covariance(&v, &pose_cov)
+                .fixed_view::<3, 3>(0, 0)
+                .into_owned()
+        });
+        let g = Matrix3::identity() * (variance_factor * problem.sigma_gps.powi(2));
+        let c = match centre_cov {
+            Some(s) if problem.camera_prior.is_some() => g - s,
+            Some(s) => g + s,
+            None => g,
+        };
+        let t = c
+            .cholesky()
+            .map_or_else(|| r.norm_squared() / g[(0, 0)], |l| r.dot(&l.solve(&r)));
+        t > OUTLIER_SIGMAS * OUTLIER_SIGMAS
+    });
+    (flags, camera_flag)
+}
+
+/// Twice the cost difference of the whole adjustment with and without antenna `k` (at
+/// `antenna`), solved again from `solution` with it toggled, the other GPS positions as they
+/// are: the likelihood-ratio statistic of that antenna with the camera and intrinsics free.
+fn adjusted_likelihood_ratio(
+    problem: &mut Adjustment,
+    solution: &lm::Solution,
+    k: usize,
+    antenna: Vector3<f64>,
+    settings: &Settings,
+) -> f64 {
+    let current = problem.views[k].antenna;
+    problem.views[k].antenna = if current.is_some() {
+        None
+    } else {
+        Some(antenna)
+    };
+    let other = lm::minimise(
+        problem,
+        solution.global.clone(),
+        solution.blocks.clone(),
+        settings,
+    );
+    problem.views[k].antenna = current;
+    let (with, without) = if current.is_some() {
+        (solution.cost, other.cost)
+    } else {
+        (other.cost, solution.cost)
+    };
+    (2.0 * (with - without)).max(0.0)
+}
+
+/// View `i`'s target pose fitted to its corners — and to its antenna at `antenna` (local frame)
+/// when given — the camera and intrinsics held at `global`, by Levenberg–Marquardt from
+/// `block`: the least sum of squared whitened residuals and the pose reaching it; `None` when
+/// the corners cannot be projected from the start.
+fn fit_view_pose(
+    problem: &Adjustment,
+    global: &DVector<f64>,
+    i: usize,
+    block: &DVector<f64>,
+    antenna: Option<Vector3<f64>>,
+) -> Option<(f64, DVector<f64>)> {
+    let corner_rows = 2 * problem.views[i].corners.len();
+    let rows = corner_rows + if antenna.is_some() { 3 } else { 0 };
+    let evaluate = |b: &DVector<f64>| -> (DVector<f64>, DMatrix<f64>) {
+        let e = problem.evaluate_block(global, i, b);
+        let mut r = DVector::zeros(rows);
+        let mut j = DMatrix::zeros(rows, 6);
+        r.rows_mut(0, corner_rows)
+            .copy_from(&e.residuals.rows(0, corner_rows));
+        j.rows_mut(0, corner_rows)
+            .copy_from(&e.jacobian_block.rows(0, corner_rows));
+        if let Some(measured) = antenna {
+            let (rb, tb) = pose_from_vector(b.as_slice());
+            let ro = rb * problem.antenna_offset.coords;
+            let s = problem.sigma_gps;
+            r.rows_mut(corner_rows, 3)
+                .copy_from(&((ro + tb - measured) / s));
+            j.view_mut((corner_rows, 0), (3, 3))
+                .copy_from(&(-cross_matrix(&ro) / s));
+            j.view_mut((corner_rows, 3), (3, 3))
+                .copy_from(&(Matrix3::identity() / s));
+        }
+        (r, j)
+    };
+    let mut b = block.clone();
+    let (mut r, mut j) = evaluate(&b);
+    if r.rows(0, corner_rows)
+        .iter()
+        .any(|x| x.abs() >= UNPROJECTABLE_RESIDUAL)
+    {
+        return None;
+    }
+    let mut cost = r.norm_squared();
+    let mut damping = 1e-3;
+    for _ in 0..100 {
+        let h = j.transpose() * &j;
+        let gradient = j.transpose() * &r;
+        let mut damped = h.clone();
+        for k in 0..6 {
+            damped[(k, k)] += damping * h[(k, k)].max(1e-12);
+        }
+        let Some(step) = damped.cholesky().map(|l| l.solve(&gradient)) else {
+            damping *= 10.0;
+            continue;
+        };
+        let trial = problem.update_block(&b, &(-&step));
+        let (tr, tj) = evaluate(&trial);
+        let trial_cost = tr.norm_squared();
+        if trial_cost < cost {
+            let decrease = cost - trial_cost;
+            (b, r, j, cost) = (trial, tr, tj, trial_cost);
+            damping = (damping / 10.0).max(1e-12);
+            if decrease <= 1e-12 * cost.max(1.0) {
+                break;
+            }
+        } else {
+            damping *= 10.0;
+            if damping > 1e12 {
+                break;
+            }
+        }
+    }
+    Some((cost, b))
 }
 
 #[cfg(test)]

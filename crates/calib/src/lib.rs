@@ -16,6 +16,7 @@
 //! assert_eq!(views.target.object_points().len(), 6);
 //! ```
 
+pub mod consensus;
 pub mod detect;
 pub mod error;
 pub mod georef;

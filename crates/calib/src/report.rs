@@ -142,6 +142,7 @@ fn georef_record(g: &GeorefResult) -> Value {
         "antenna_residuals": antennas,
         "gps_outliers": g.antenna_residuals_m.iter().filter(|a| a.3).count(),
         "camera_gps_residual_enu_m": g.camera_gps_residual_m,
+        "camera_position_outlier": g.camera_position_outlier,
         "two_step_start": two_step,
         "warnings": g.warnings,
     })

@@ -187,9 +187,28 @@ pub struct GeorefRecord {
     pub parameters: BTreeMap<String, Estimated>,
     /// Antennas flagged as outliers.
     pub gps_outliers: Option<u64>,
+    /// Per view with an antenna: its residual and whether it is a GPS outlier.
+    #[serde(default)]
+    pub antenna_residuals: Vec<AntennaResidual>,
+    /// Adjusted − measured camera position (east, north, up), metres, if measured.
+    pub camera_gps_residual_enu_m: Option<[f64; 3]>,
+    /// The camera's own GPS position is a GPS outlier.
+    #[serde(default)]
+    pub camera_position_outlier: bool,
     /// See [`IntrinsicsRecord::warnings`].
     #[serde(default)]
     pub warnings: Vec<String>,
+}
+
+/// One entry of `georef.antenna_residuals`.
+#[derive(Debug, Clone, Deserialize)]
+pub struct AntennaResidual {
+    /// The view's id.
+    pub view: String,
+    /// Length of adjusted − measured antenna position, metres.
+    pub norm_m: f64,
+    /// Flagged as a GPS outlier (and excluded unless asked to keep it).
+    pub outlier: bool,
 }
 
 /// `pnp` of the calibration record.

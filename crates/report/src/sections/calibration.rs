@@ -90,8 +90,24 @@ pub(crate) fn section(run: &Run) -> Result<Section, ReportError> {
             ));
         }
         rows.extend(pose_uncertainty(g.position_std_m, g.yaw_pitch_roll_std_deg));
-        if let Some(outliers) = g.gps_outliers {
-            rows.push(("GPS outliers", Html::text(&outliers.to_string())));
+        if g.gps_outliers.is_some() || g.camera_position_outlier {
+            // Each blunder by name and size: the user must find it in the GPS log.
+            let mut named: Vec<String> = g
+                .antenna_residuals
+                .iter()
+                .filter(|a| a.outlier)
+                .map(|a| format!("{} ({:.3} m)", a.view, a.norm_m))
+                .collect();
+            if let (true, Some(r)) = (g.camera_position_outlier, g.camera_gps_residual_enu_m) {
+                let norm = r.iter().map(|c| c * c).sum::<f64>().sqrt();
+                named.push(format!("camera_position ({norm:.3} m)"));
+            }
+            let text = if named.is_empty() {
+                "none".to_string()
+            } else {
+                format!("{}: {}", named.len(), named.join(", "))
+            };
+            rows.push(("GPS outliers", Html::text(&text)));
         }
     }
     if let Some(pnp) = &record.pnp {
