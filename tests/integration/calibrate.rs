@@ -480,3 +480,37 @@ fn issue15_gps_blunders_are_named_and_cannot_turn_the_camera() {
         );
     }
 }
+
+/// Issue 15, point 1: GPS positions that agree on no camera (every antenna kilometres off in
+/// its own direction) are an error with exit status 2, never a written camera.
+#[test]
+fn issue15_gps_positions_that_agree_on_nothing_write_no_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let views = edited_site_views(dir.path(), |v| {
+        for (k, view) in v["views"].as_array_mut().unwrap().iter_mut().enumerate() {
+            let angle = k as f64 * 2.399_963; // the golden angle: every direction different
+            let size = 500.0 + 150.0 * k as f64;
+            for (axis, offset) in [("x", angle.cos()), ("y", angle.sin())] {
+                let value = &mut view["antenna"][axis];
+                *value = serde_json::json!(value.as_f64().unwrap() + size * offset);
+            }
+        }
+    });
+    let camera = dir.path().join("camera.json");
+    let out = sitecast!(
+        "calibrate",
+        "all",
+        &views,
+        "--crs",
+        "EPSG:2154",
+        "--out",
+        &camera
+    );
+    assert_bad_input(&out);
+    assert!(
+        stderr(&out).contains("antenna positions"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!camera.exists());
+}
