@@ -2,7 +2,9 @@
 //! object-id and normal maps, the sky mask, previews, the depth histogram and its fit.
 //!
 //! Inputs are read and checked first (camera with a pose, scene in the camera's CRS, not
-//! empty, camera not inside a building); the output folder's files are written as one
+//! empty, camera not inside a building nor below the terrain), and the rendering before
+//! anything is written (at least 2 % of the pixels on a surface); the output folder's files
+//! are written as one
 //! [`OutputSet`], so a failed run leaves the previous set (or nothing) in place.
 
 use std::collections::HashMap;
@@ -16,7 +18,7 @@ use sitecast_depth::outputs::{
     names, peak_memory_bytes, write_depth_folder, DepthSummary, OutputOptions,
 };
 use sitecast_depth::raster::read_mask;
-use sitecast_depth::render::{RayGrid, RenderOptions, Renderer, MAX_SAMPLES};
+use sitecast_depth::render::{DepthError, RayGrid, RenderOptions, Renderer, MAX_SAMPLES};
 use sitecast_geo::Crs;
 use sitecast_output::OutputSet;
 use sitecast_scene::io::load_scene;
@@ -61,7 +63,16 @@ pub struct DepthArgs {
     /// BVH build preset: faster builds or faster traversal.
     #[arg(long, value_enum, default_value_t = Quality::Medium)]
     bvh: Quality,
+    /// Write the maps even when the camera cannot be seeing the scene it should: its centre
+    /// inside a building or below the terrain, or under 2 % of its pixels on a surface.
+    #[arg(long)]
+    allow_implausible_camera: bool,
 }
+
+/// Below this fraction of pixels on a surface, a camera is taken to be misplaced or misposed
+/// (a visibility meter looks at its scene; the bundled site's camera sees it in 80 % of its
+/// pixels).
+const MIN_HIT_FRACTION: f64 = 0.02;
 
 #[derive(Clone, Copy, ValueEnum)]
 enum Quality {
@@ -105,6 +116,7 @@ pub fn run(args: DepthArgs, ui: &Ui) -> Result<(), Failure> {
             Quality::Medium => BuildQuality::Medium,
             Quality::Slow => BuildQuality::Slow,
         },
+        check_camera_placement: !args.allow_implausible_camera,
     };
     let step = ui.step(&format!(
         "building the BVH of {} triangles",
@@ -112,9 +124,13 @@ pub fn run(args: DepthArgs, ui: &Ui) -> Result<(), Failure> {
     ));
     let renderer = Renderer::new(&scene, &geo_pose.pose, options).map_err(|e| {
         Failure::usage(format!(
-            "cannot render scene '{}' from camera '{}': {e}",
+            "cannot render scene '{}' from camera '{}': {e}{}",
             args.scene.display(),
-            args.camera.display()
+            args.camera.display(),
+            match e {
+                DepthError::EmptyScene => "",
+                _ => "; --allow-implausible-camera renders it anyway",
+            }
         ))
     })?;
     step.finish_and_clear();
@@ -122,6 +138,22 @@ pub fn run(args: DepthArgs, ui: &Ui) -> Result<(), Failure> {
     let rays = RayGrid::new(&camera.model, &geo_pose.pose, args.samples);
     let (maps, stats) = renderer.render(&rays);
     step.finish_and_clear();
+    let [hit, ..] = maps.class_counts();
+    let hit_fraction = hit as f64 / maps.class.len().max(1) as f64;
+    if hit_fraction < MIN_HIT_FRACTION && !args.allow_implausible_camera {
+        return Err(Failure::usage(format!(
+            "camera '{}' sees scene '{}' in {hit} of its {} pixels ({:.2} %, under {} %): its \
+             pose or intrinsics (fx {}, fy {}) are wrong, or the scene does not reach where it \
+             looks; --allow-implausible-camera writes the maps anyway",
+            args.camera.display(),
+            args.scene.display(),
+            maps.class.len(),
+            100.0 * hit_fraction,
+            100.0 * MIN_HIT_FRACTION,
+            camera.model.fx(),
+            camera.model.fy()
+        )));
+    }
 
     let step = ui.step("writing the maps");
     let mut set = OutputSet::new(&args.out).map_err(Failure::failed)?;

@@ -110,6 +110,7 @@ pub struct DepthSection {
     pub samples: Value<u32>,
     pub bin_width: Value<f64>,
     pub bvh: Value<String>,
+    pub allow_implausible_camera: Value<bool>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -415,6 +415,11 @@ pub fn plan(config: &Config, layout: &Layout) -> Result<Vec<Step>, ConfigError> 
         .opt("--samples", "samples", &d.samples)
         .opt("--bin-width", "bin_width", &d.bin_width)
         .opt("--bvh", "bvh", &d.bvh)
+        .switch(
+            "--allow-implausible-camera",
+            "allow_implausible_camera",
+            &d.allow_implausible_camera,
+        )
         .path("--out", &layout.depth());
     steps.push(Step {
         name: StepName::Depth,

@@ -254,3 +254,99 @@ fn issue5_bad_inputs_are_named_and_leave_no_output() {
     );
     assert!(!out_dir.exists(), "bad input leaves no output folder");
 }
+
+/// The centre of object `id`'s vertices in world coordinates (x, y, and mid-height), from the
+/// scene.obj that `sitecast mesh` writes (local coordinates after an `origin X Y Z` header).
+fn object_centre(obj: &std::path::Path, id: u32) -> [f64; 3] {
+    let text = std::fs::read_to_string(obj).unwrap();
+    let origin: Vec<f64> = text
+        .lines()
+        .find_map(|l| l.split("origin ").nth(1))
+        .unwrap()
+        .split_whitespace()
+        .take(3)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let vertices: Vec<[f64; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    // The vertices its faces use, after its `o` line.
+    let group = format!("o object_{id}");
+    let mut used = Vec::new();
+    let mut inside = false;
+    for line in text.lines() {
+        if line.starts_with("o ") {
+            inside = line.trim() == group;
+        } else if inside && line.starts_with("f ") {
+            for v in line[2..].split_whitespace() {
+                let index: usize = v.split('/').next().unwrap().parse().unwrap();
+                used.push(vertices[index - 1]);
+            }
+        }
+    }
+    assert!(!used.is_empty(), "no {group} in {}", obj.display());
+    let n = used.len() as f64;
+    let (lo, hi) = used
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v[2]), b.max(v[2]))
+        });
+    [
+        origin[0] + used.iter().map(|v| v[0]).sum::<f64>() / n,
+        origin[1] + used.iter().map(|v| v[1]).sum::<f64>() / n,
+        origin[2] + 0.5 * (lo + hi),
+    ]
+}
+
+/// Issue 15, point 2: a camera that cannot see the scene — inside one of the bundled site's
+/// buildings, 5 km underground, or with fx = 1e-300 (0 % of pixels on a surface) — is an
+/// error naming the reason, with nothing written; `--allow-implausible-camera` renders it.
+#[test]
+fn issue15_a_camera_that_cannot_see_the_scene_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = mesh_site(dir.path(), &site("camera.json"));
+    let camera = json(&site("camera.json"));
+    let building = object_centre(&scene.join("scene.obj"), 2);
+    let mut inside = camera.clone();
+    inside["pose"]["position"] = serde_json::json!(building);
+    let mut underground = camera.clone();
+    let z = underground["pose"]["position"][2].as_f64().unwrap();
+    underground["pose"]["position"][2] = serde_json::json!(z - 5000.0);
+    let mut blind = camera.clone();
+    blind["camera_matrix"][0][0] = serde_json::json!(1e-300);
+    blind["camera_matrix"][1][1] = serde_json::json!(1e-300);
+    for (label, cam, reason) in [
+        ("inside", inside, "inside object 2"),
+        ("underground", underground, "below the terrain surface"),
+        ("blind", blind, "(0.00 %, under 2 %)"),
+    ] {
+        let path = dir.path().join(format!("{label}.json"));
+        std::fs::write(&path, cam.to_string()).unwrap();
+        let out_dir = dir.path().join(format!("depth-{label}"));
+        let out = sitecast!("depth", "--camera", &path, "--scene", &scene, "--out", &out_dir);
+        assert_bad_input(&out);
+        let err = stderr(&out);
+        assert!(
+            err.contains(reason) && err.contains("--allow-implausible-camera"),
+            "{label}: {err}"
+        );
+        assert!(!out_dir.exists(), "{label}: output written");
+        let out = sitecast!(
+            "depth",
+            "--camera",
+            &path,
+            "--scene",
+            &scene,
+            "--out",
+            &out_dir,
+            "--allow-implausible-camera"
+        );
+        assert_success(&out);
+        assert!(out_dir.join("depth.tif").is_file(), "{label}");
+    }
+}

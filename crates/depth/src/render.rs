@@ -31,6 +31,9 @@ pub struct RenderOptions {
     pub max_range: Option<f64>,
     /// BVH build preset.
     pub quality: BuildQuality,
+    /// Refuse a camera centre inside a closed object or below the terrain
+    /// ([`DepthError::CameraInsideObject`], [`DepthError::CameraBelowTerrain`]); default true.
+    pub check_camera_placement: bool,
 }
 
 impl Default for RenderOptions {
@@ -39,6 +42,7 @@ impl Default for RenderOptions {
             samples: 1,
             max_range: None,
             quality: BuildQuality::default(),
+            check_camera_placement: true,
         }
     }
 }
@@ -210,6 +214,14 @@ enum Sample {
     NoRay,
 }
 
+/// Where a camera centre is with respect to the scene's closed objects and terrain.
+enum Placement {
+    Free,
+    InsideObject(u32),
+    /// Below the terrain, by this many metres.
+    BelowTerrain(f64),
+}
+
 /// Why a scene cannot be rendered from a camera.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DepthError {
@@ -230,6 +242,16 @@ pub enum DepthError {
         /// Its feature id in the source layer, if known.
         feature: Option<String>,
     },
+    /// The camera centre is under the terrain surface.
+    #[error(
+        "the camera centre is {depth_m:.2} m below the terrain surface: its height or the \
+         DTM's vertical reference is wrong (a GPS ellipsoidal height in a DTM of orthometric \
+         heights is 45–50 m off in France)"
+    )]
+    CameraBelowTerrain {
+        /// How far below the surface, metres.
+        depth_m: f64,
+    },
 }
 
 impl<'a> Renderer<'a> {
@@ -237,8 +259,10 @@ impl<'a> Renderer<'a> {
     /// builds the BVH and finds the terrain edge.
     ///
     /// # Errors
-    /// [`DepthError::EmptyScene`] without triangles; [`DepthError::CameraInsideObject`] when
-    /// the camera centre is inside a closed object (a building, seen from inside).
+    /// [`DepthError::EmptyScene`] without triangles; unless
+    /// [`RenderOptions::check_camera_placement`] is off, [`DepthError::CameraInsideObject`]
+    /// when the camera centre is inside a closed object (a building, seen from inside) and
+    /// [`DepthError::CameraBelowTerrain`] when it is under the terrain.
     pub fn new(
         scene: &'a Scene,
         pose: &Pose,
@@ -248,13 +272,21 @@ impl<'a> Renderer<'a> {
             return Err(DepthError::EmptyScene);
         }
         let renderer = Self::prepare(scene, pose, options);
-        if let Some(id) = renderer.enclosing_object() {
-            let feature = scene
-                .objects
-                .iter()
-                .find(|o| o.id == id)
-                .and_then(|o| o.feature_id.clone());
-            return Err(DepthError::CameraInsideObject { id, feature });
+        if options.check_camera_placement {
+            match renderer.placement() {
+                Placement::Free => {}
+                Placement::InsideObject(id) => {
+                    let feature = scene
+                        .objects
+                        .iter()
+                        .find(|o| o.id == id)
+                        .and_then(|o| o.feature_id.clone());
+                    return Err(DepthError::CameraInsideObject { id, feature });
+                }
+                Placement::BelowTerrain(depth_m) => {
+                    return Err(DepthError::CameraBelowTerrain { depth_m })
+                }
+            }
         }
         Ok(renderer)
     }
@@ -281,23 +313,41 @@ impl<'a> Renderer<'a> {
         &self.bvh
     }
 
-    /// The object the camera centre is inside of, if any: a closed object hit from inside
-    /// (back face first) both straight up and straight down.
-    fn enclosing_object(&self) -> Option<u32> {
+    /// Where the camera centre is, from five rays: straight up and four horizontal ones. It is
+    /// inside an object when all five first meet that object's faces from behind (its roof
+    /// from below, its walls from inside; LOD1 extrusions have no floor, so straight down
+    /// says nothing), and below the terrain when the ray straight up first meets the terrain
+    /// from below (a height field has no overhang).
+    fn placement(&self) -> Placement {
+        const DIRECTIONS: [[f32; 3]; 5] = [
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            [0.0, -1.0, 0.0],
+        ];
         let mut p = Packet::default();
-        p.set(0, [0.0, 0.0, 1.0], f32::INFINITY);
-        p.set(1, [0.0, 0.0, -1.0], f32::INFINITY);
+        for (lane, d) in DIRECTIONS.iter().enumerate() {
+            p.set(lane, *d, f32::INFINITY);
+        }
         trace(&self.bvh, &mut p, &mut Vec::new());
-        let from_inside = |lane: usize, up: f64| {
-            let (tri, _) = p.hit(lane)?;
-            let t = self.bvh.source[tri as usize] as usize;
-            let n = normal(&self.local.triangle(t));
-            let id = self.local.object_id(t);
-            (n.z * up > 0.0 && id != sitecast_scene::mesh::TERRAIN_ID).then_some(id)
+        // (object, distance) of a lane's first hit when it meets the face from behind.
+        let from_behind = |lane: usize| {
+            let (tri, t) = p.hit(lane)?;
+            let source = self.bvh.source[tri as usize] as usize;
+            let n = normal(&self.local.triangle(source));
+            let d = DIRECTIONS[lane].map(f64::from);
+            let facing = n.x * d[0] + n.y * d[1] + n.z * d[2];
+            (facing > 0.0).then(|| (self.local.object_id(source), f64::from(t)))
         };
-        match (from_inside(0, 1.0), from_inside(1, -1.0)) {
-            (Some(a), Some(b)) if a == b => Some(a),
-            _ => None,
+        match from_behind(0) {
+            Some((id, t)) if id == sitecast_scene::mesh::TERRAIN_ID => Placement::BelowTerrain(t),
+            Some((id, _))
+                if (1..DIRECTIONS.len()).all(|l| from_behind(l).is_some_and(|h| h.0 == id)) =>
+            {
+                Placement::InsideObject(id)
+            }
+            _ => Placement::Free,
         }
     }
 
