@@ -394,3 +394,32 @@ fn issue4_mesh_writes_its_files_together_or_not_at_all() {
     assert_eq!(std::fs::read(&file).unwrap(), b"mine");
     assert_eq!(listing(dir.path()), ["file", "other", "scene"]);
 }
+
+/// Issue 15, point 3: a centre outside the DTM (here 1.5 km east of its edge, the model's
+/// radius still reaching it) was meshed with an invented origin height; it is an error naming
+/// the DTM's extent, with nothing written.
+#[test]
+fn issue15_a_centre_outside_the_dtm_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("scene");
+    let out = sitecast!(
+        "mesh",
+        "--dtm",
+        site("dtm.tif"),
+        "--center",
+        "631500,6848000",
+        "--crs",
+        "EPSG:2154",
+        "--radius",
+        "1900",
+        "--out",
+        &out_dir
+    );
+    assert_bad_input(&out);
+    let err = stderr(&out);
+    assert!(
+        err.contains("lies outside the DTM") && err.contains("x [626000.000, 630000.000]"),
+        "{err}"
+    );
+    assert!(!out_dir.exists());
+}

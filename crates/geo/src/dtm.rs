@@ -335,11 +335,53 @@ impl Dtm {
             ));
         }
         let raster = open_raster(path, options)?;
+        check_centre_inside(path, &raster, centre, site_crs)?;
         if same_horizontal(&raster.crs, site_crs, centre, radius) {
             return read_window_of(path, raster, centre, site_crs, radius, options);
         }
         read_reprojected(path, raster, centre, site_crs, radius, options)
     }
+}
+
+/// The model's centre must lie on the DTM: beyond it the model's origin height would be
+/// invented, and the terrain under the camera missing. An error names the DTM's extent.
+fn check_centre_inside(
+    path: &Path,
+    raster: &OpenedRaster,
+    centre: [f64; 2],
+    site_crs: &Crs,
+) -> Result<(), GeoError> {
+    let in_raster = if site_crs.horizontal().is_same(&raster.crs.horizontal()) {
+        [centre[0], centre[1]]
+    } else {
+        let t = Transformer::new(&site_crs.horizontal(), &raster.crs.horizontal())
+            .and_then(|t| t.transform_point([centre[0], centre[1], 0.0]))
+            .map_err(|e| {
+                GeoError::dtm(
+                    path,
+                    format!(
+                        "cannot locate the centre in the raster's CRS {}: {e}",
+                        raster.crs
+                    ),
+                )
+            })?;
+        [t[0], t[1]]
+    };
+    let b = raster_bounds(&raster.gt, raster.size);
+    let inside =
+        (b.min_x..=b.max_x).contains(&in_raster[0]) && (b.min_y..=b.max_y).contains(&in_raster[1]);
+    if inside {
+        return Ok(());
+    }
+    Err(GeoError::dtm(
+        path,
+        format!(
+            "the centre {:.3}, {:.3} ({site_crs}) lies outside the DTM, whose extent is x [{:.3}, \
+             {:.3}], y [{:.3}, {:.3}] (in its CRS {}): give a centre (or a camera) on the DTM, \
+             or a DTM that covers the site",
+            centre[0], centre[1], b.min_x, b.max_x, b.min_y, b.max_y, raster.crs
+        ),
+    ))
 }
 
 /// [`Dtm::read_window`] on an opened raster.
