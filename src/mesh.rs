@@ -14,6 +14,7 @@ use clap::{Args, ValueEnum};
 use nalgebra::Point3;
 use serde_json::{json, Map, Value};
 use sitecast_camera::CameraFile;
+use sitecast_geo::dtm::RejectedCells;
 use sitecast_geo::{read_footprints, Bounds2, Crs, Dtm, DtmReadOptions, LocalFrame, Transformer};
 use sitecast_output::OutputSet;
 use sitecast_scene::buildings::{extrude_buildings, BaseHeight, BuildingOptions, HeightSource};
@@ -93,6 +94,14 @@ pub struct MeshArgs {
     /// Height of buildings for the `default` source, metres.
     #[arg(long, default_value_t = 6.0)]
     default_height: f64,
+    /// DTM heights outside MIN,MAX metres are fill values, read as nodata and counted.
+    #[arg(long, value_parser = parse_coords::<2>, allow_hyphen_values = true,
+          default_value = "-500,9000")]
+    plausible_heights: [f64; 2],
+    /// A height source giving a building taller than this (metres) is not believed; the next
+    /// source is tried and the repair reported.
+    #[arg(long, default_value_t = sitecast_scene::buildings::MAX_HEIGHT_M)]
+    max_building_height: f64,
     /// Building base from the DTM under the footprint: `min`, or a percentile such as `p50`.
     #[arg(long, default_value = "min", value_parser = parse_base)]
     base: BaseHeight,
@@ -153,7 +162,10 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
         centre,
         &crs,
         args.radius,
-        &DtmReadOptions::default(),
+        &DtmReadOptions {
+            plausible_heights_m: args.plausible_heights,
+            ..DtmReadOptions::default()
+        },
     )
     .map_err(Failure::bad_input)?;
     let origin = match &viewpoint {
@@ -215,6 +227,7 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
             sources,
             base: args.base,
             first_id: FIRST_OBJECT_ID,
+            max_height_m: args.max_building_height,
             ..BuildingOptions::default()
         };
         let source_name = path.display().to_string();
@@ -294,7 +307,12 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
     write_staged(&mut set, SCENE_JSON, |p| write_scene_json(p, &summary))?;
     set.commit().map_err(Failure::failed)?;
     bar.finish_and_clear();
-    print_summary(&summary, &terrain, &args.out);
+    print_summary(
+        &summary,
+        &terrain,
+        (dtm.rejected_cells(), args.plausible_heights),
+        &args.out,
+    );
     Ok(())
 }
 
@@ -439,6 +457,10 @@ fn dtm_json(dtm: &Dtm, path: &Path) -> Value {
         "height": dtm.height(),
         "cell_size": dtm.cell_size(),
         "vertical_warning": r.and_then(|r| r.vertical_warning.clone()),
+        "rejected_cells": {
+            "non_finite": dtm.rejected_cells().non_finite,
+            "implausible": dtm.rejected_cells().implausible,
+        },
     })
 }
 
@@ -483,7 +505,14 @@ fn inputs(args: &MeshArgs) -> Vec<String> {
         .collect()
 }
 
-fn print_summary(summary: &SceneSummary, terrain: &TerrainReport, out: &Path) {
+/// `rejected`: the DTM cells read as nodata for want of a usable height, and the plausible
+/// range used.
+fn print_summary(
+    summary: &SceneSummary,
+    terrain: &TerrainReport,
+    rejected: (RejectedCells, [f64; 2]),
+    out: &Path,
+) {
     let s = &summary.simplification;
     let bound = match s.max_pixel_error {
         Some(px) => format!(
@@ -496,6 +525,19 @@ fn print_summary(summary: &SceneSummary, terrain: &TerrainReport, out: &Path) {
         "terrain    {} triangles, {} vertices; measured max error {:.3} m (bound {bound}); {} nodata cells in {} holes",
         terrain.triangles, terrain.vertices, terrain.max_error_m, terrain.nodata_cells, terrain.holes
     );
+    let (cells, [lowest, highest]) = rejected;
+    if cells.non_finite > 0 {
+        println!(
+            "  {} DTM cells hold NaN or an infinity that is not the band's nodata value: read as nodata",
+            cells.non_finite
+        );
+    }
+    if cells.implausible > 0 {
+        println!(
+            "  {} DTM cells hold heights outside [{lowest}, {highest}] m (--plausible-heights): read as nodata",
+            cells.implausible
+        );
+    }
     let o = &summary.objects;
     println!(
         "objects    {} buildings, {} added; {} features repaired, {} skipped",

@@ -90,6 +90,8 @@ pub struct SceneSection {
     pub level_height: Value<f64>,
     pub default_height: Value<f64>,
     pub base: Value<String>,
+    pub plausible_heights: Value<[f64; 2]>,
+    pub max_building_height: Value<f64>,
     /// Extra meshes (`--add-mesh` with its `--at`).
     #[serde(default)]
     pub meshes: Vec<ExtraMesh>,

@@ -389,7 +389,17 @@ pub fn plan(config: &Config, layout: &Layout) -> Result<Vec<Step>, ConfigError> 
         .opt("--levels-field", "levels_field", &sc.levels_field)
         .opt("--level-height", "level_height", &sc.level_height)
         .opt("--default-height", "default_height", &sc.default_height)
-        .opt("--base", "base", &sc.base);
+        .opt("--base", "base", &sc.base)
+        .list(
+            "--plausible-heights",
+            "plausible_heights",
+            &sc.plausible_heights,
+        )
+        .opt(
+            "--max-building-height",
+            "max_building_height",
+            &sc.max_building_height,
+        );
     let mut inputs = vec![dtm, layout.camera()];
     inputs.extend(sc.buildings.as_ref().map(|b| config.resolve(b.get_ref())));
     for mesh in &sc.meshes {

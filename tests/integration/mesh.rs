@@ -423,3 +423,106 @@ fn issue15_a_centre_outside_the_dtm_is_refused() {
     );
     assert!(!out_dir.exists());
 }
+
+/// Issue 15, point 4: absurd heights reached the scene — DTM cells of 1e30 and −1e6,
+/// `HAUTEUR` = 1e9, an added mesh's vertex at z = 1e12. The cells are nodata and counted (in
+/// the console and scene.json), the building height falls to the next source with a repair
+/// note, and the mesh is refused naming the vertex.
+#[test]
+fn issue15_absurd_heights_do_not_reach_the_scene() {
+    use sitecast_geo::{write_geotiff_f32, Crs};
+    let dir = tempfile::tempdir().unwrap();
+    // The bundled DTM with two fill values near the camera.
+    let dtm = dir.path().join("dtm.tif");
+    let (w, h, cell) = (400usize, 400usize, 10.0);
+    let gt = [626_000.0, cell, 0.0, 6_850_000.0, 0.0, -cell];
+    let mut heights = vec![150.0f32; w * h];
+    let cell_at = |x: f64, y: f64| {
+        ((6_850_000.0 - y) / cell) as usize * w + ((x - 626_000.0) / cell) as usize
+    };
+    heights[cell_at(628_100.0, 6_848_100.0)] = 1e30;
+    heights[cell_at(628_150.0, 6_848_100.0)] = -1e6;
+    write_geotiff_f32(
+        &dtm,
+        w,
+        h,
+        gt,
+        &Crs::from_epsg(2154).unwrap(),
+        &heights,
+        None,
+    )
+    .unwrap();
+    // The bundled footprints, one of them 1e9 m tall.
+    let gpkg = dir.path().join("buildings.gpkg");
+    std::fs::copy(site("buildings.gpkg"), &gpkg).unwrap();
+    let sql = "UPDATE batiment SET HAUTEUR = 1e9 WHERE ID = 'BATIMENT0000000000000003'";
+    tool(
+        "ogrinfo",
+        &[gpkg.to_str().unwrap(), "-dialect", "SQLite", "-sql", sql],
+    );
+    let scene = dir.path().join("scene");
+    let out = sitecast!(
+        "mesh",
+        "--dtm",
+        &dtm,
+        "--buildings",
+        &gpkg,
+        "--center",
+        "628000,6848000",
+        "--crs",
+        "EPSG:2154",
+        "--radius",
+        "600",
+        "--height-source",
+        "attribute,default",
+        "--out",
+        &scene
+    );
+    assert_success(&out);
+    let printed = stdout(&out);
+    assert!(
+        printed.contains("2 DTM cells hold heights outside [-500, 9000] m"),
+        "{printed}"
+    );
+    assert!(
+        printed.contains("BATIMENT0000000000000003")
+            && printed.contains("above the plausible 1000 m"),
+        "{printed}"
+    );
+    let summary = json(&scene.join("scene.json"));
+    assert_eq!(summary["dtm"]["rejected_cells"]["implausible"], 2);
+    let objects = std::fs::read_to_string(scene.join("objects.csv")).unwrap();
+    for row in objects.lines().skip(1) {
+        let top: f64 = row.split(',').nth(5).unwrap().parse().unwrap();
+        assert!(top < 1000.0, "{row}");
+    }
+
+    // An added mesh with a vertex at z = 1e12.
+    let obj = dir.path().join("mast.obj");
+    std::fs::write(&obj, "v 0 0 0\nv 1 0 0\nv 0 0 1e12\nf 1 2 3\n").unwrap();
+    let refused = dir.path().join("refused");
+    let out = sitecast!(
+        "mesh",
+        "--dtm",
+        &dtm,
+        "--center",
+        "628000,6848000",
+        "--crs",
+        "EPSG:2154",
+        "--radius",
+        "300",
+        "--add-mesh",
+        &obj,
+        "--at",
+        "628000,6848000,150",
+        "--out",
+        &refused
+    );
+    assert_bad_input(&out);
+    let err = stderr(&out);
+    assert!(
+        err.contains("mast.obj") && err.contains("vertex 3"),
+        "{err}"
+    );
+    assert!(!refused.exists());
+}

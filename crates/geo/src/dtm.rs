@@ -8,7 +8,9 @@
 //!   RGE ALTI® / LiDAR HD products that means orthometric heights (NGF-IGN69),
 //!   not ellipsoidal heights; nothing here converts between the two.
 //! * `heights` is row-major, row 0 at the top (north), `f32::NAN` where the
-//!   band's nodata value, a NaN or an infinity is stored.
+//!   band's nodata value, a NaN or an infinity is stored, or a height outside
+//!   [`DtmReadOptions::plausible_heights_m`] (−500 to 9000 m by default); the
+//!   last three are counted ([`Dtm::rejected_cells`]) and logged.
 //! * The geotransform follows GDAL: pixel `(col, row)` covers
 //!   `x ∈ [gt0 + col·gt1, gt0 + (col+1)·gt1]`,
 //!   `y ∈ [gt3 + (row+1)·gt5, gt3 + row·gt5]` (`gt5 < 0`), and its height is
@@ -40,15 +42,33 @@ pub struct DtmReadOptions {
     pub max_cell_size: Option<f64>,
     /// 1-based band index (default 1).
     pub band: usize,
+    /// Heights outside `[min, max]` metres (after scale and offset) are not terrain — a fill
+    /// value such as 1e30 or −1e6 that the band does not declare as nodata — and are read as
+    /// nodata, counted in [`Dtm::rejected_cells`]. Default [`PLAUSIBLE_HEIGHTS_M`].
+    pub plausible_heights_m: [f64; 2],
 }
+
+/// Terrain heights on Earth, metres, with margin: the Dead Sea shore is at −430 m, Everest at
+/// 8 849 m.
+pub const PLAUSIBLE_HEIGHTS_M: [f64; 2] = [-500.0, 9000.0];
 
 impl Default for DtmReadOptions {
     fn default() -> Self {
         DtmReadOptions {
             max_cell_size: None,
             band: 1,
+            plausible_heights_m: PLAUSIBLE_HEIGHTS_M,
         }
     }
+}
+
+/// Cells of the window read that held no usable height and were made nodata.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RejectedCells {
+    /// NaN (where the band's nodata value is another) or infinite.
+    pub non_finite: usize,
+    /// Finite but outside [`DtmReadOptions::plausible_heights_m`].
+    pub implausible: usize,
 }
 
 /// A north-up grid of heights with its georeferencing.
@@ -61,6 +81,7 @@ pub struct Dtm {
     crs: Crs,
     source: Option<PathBuf>,
     reprojection: Option<Reprojection>,
+    rejected: RejectedCells,
 }
 
 /// Where a reprojected grid ([`Dtm::reprojected`], [`Dtm::read_site_window`]) came from.
@@ -85,6 +106,13 @@ struct OpenedRaster {
 }
 
 fn open_raster(path: &Path, options: &DtmReadOptions) -> Result<OpenedRaster, GeoError> {
+    let [lowest, highest] = options.plausible_heights_m;
+    if !(lowest.is_finite() && highest.is_finite() && lowest < highest) {
+        return Err(GeoError::dtm(
+            path,
+            format!("the plausible heights [{lowest}, {highest}] m must be finite with min < max"),
+        ));
+    }
     if let Some(m) = options.max_cell_size {
         if !(m.is_finite() && m > 0.0) {
             return Err(GeoError::dtm(
@@ -470,6 +498,7 @@ impl Dtm {
             crs,
             source: None,
             reprojection: None,
+            rejected: RejectedCells::default(),
         })
     }
 
@@ -569,7 +598,15 @@ impl Dtm {
                 source_cell_size: self.cell_size(),
                 vertical_warning,
             }),
+            rejected: self.rejected,
         })
+    }
+
+    /// Cells of the window read made nodata because they held no usable height (NaN or an
+    /// infinity that is not the declared nodata value, or a height outside
+    /// [`DtmReadOptions::plausible_heights_m`]).
+    pub fn rejected_cells(&self) -> RejectedCells {
+        self.rejected
     }
 
     /// Heights, row-major, row 0 = north, `NaN` = nodata.
@@ -900,22 +937,45 @@ fn read_pixels(
     let scale = band.scale().unwrap_or(1.0);
     let offset = band.offset().unwrap_or(0.0);
     let rescale = scale != 1.0 || offset != 0.0;
-    let mut infinite = 0usize;
+    let [lowest, highest] = options.plausible_heights_m;
+    let declared_nan = nodata.is_some_and(f64::is_nan);
+    let mut rejected = RejectedCells::default();
     for v in heights.iter_mut() {
-        let is_nodata = v.is_nan() || nodata.is_some_and(|nd| *v == nd as f32);
-        if is_nodata {
+        if nodata.is_some_and(|nd| *v == nd as f32) || (v.is_nan() && declared_nan) {
             *v = f32::NAN;
-        } else if v.is_infinite() {
-            infinite += 1;
+            continue;
+        }
+        if !v.is_finite() {
+            rejected.non_finite += 1;
             *v = f32::NAN;
-        } else if rescale {
-            *v = (*v as f64 * scale + offset) as f32;
+            continue;
+        }
+        let h = if rescale {
+            *v as f64 * scale + offset
+        } else {
+            f64::from(*v)
+        };
+        if (lowest..=highest).contains(&h) {
+            *v = h as f32;
+        } else {
+            rejected.implausible += 1;
+            *v = f32::NAN;
         }
     }
-    if infinite > 0 {
+    if rejected.non_finite > 0 {
         tracing::warn!(
-            "DTM '{}': {infinite} cell(s) hold an infinite height; treated as nodata",
-            path.display()
+            "DTM '{}': {} cell(s) hold NaN or an infinite height without being the band's \
+             nodata value; treated as nodata",
+            path.display(),
+            rejected.non_finite
+        );
+    }
+    if rejected.implausible > 0 {
+        tracing::warn!(
+            "DTM '{}': {} cell(s) hold heights outside the plausible [{lowest}, {highest}] m; \
+             treated as nodata",
+            path.display(),
+            rejected.implausible
         );
     }
     let new_gt = [
@@ -934,6 +994,7 @@ fn read_pixels(
         crs: raster.crs,
         source: Some(path.to_path_buf()),
         reprojection: None,
+        rejected,
     };
     if dtm.nodata_count() == dtm.heights.len() {
         let b = dtm.bounds();

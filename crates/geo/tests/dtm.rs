@@ -185,6 +185,7 @@ fn decimation_with_max_cell_size() {
     let opts = DtmReadOptions {
         max_cell_size: Some(4.0),
         band: 1,
+        ..DtmReadOptions::default()
     };
     let d = Dtm::read_window(&path, [650_200.0, 6_860_150.0], &l93(), 50.0, &opts).unwrap();
     assert_eq!((d.width(), d.height()), (26, 26));
@@ -201,6 +202,7 @@ fn decimation_with_max_cell_size() {
         &DtmReadOptions {
             max_cell_size: Some(10.0),
             band: 1,
+            ..DtmReadOptions::default()
         },
     )
     .unwrap();
@@ -215,6 +217,7 @@ fn decimation_with_max_cell_size() {
         &DtmReadOptions {
             max_cell_size: Some(1.0),
             band: 1,
+            ..DtmReadOptions::default()
         },
     )
     .unwrap();
@@ -246,6 +249,7 @@ fn decimation_uses_overviews_when_present() {
         &DtmReadOptions {
             max_cell_size: Some(8.0),
             band: 1,
+            ..DtmReadOptions::default()
         },
     )
     .unwrap();
@@ -306,6 +310,7 @@ fn errors_name_the_file() {
         &DtmReadOptions {
             max_cell_size: Some(f64::INFINITY),
             band: 1,
+            ..DtmReadOptions::default()
         },
     ));
     assert!(
@@ -317,6 +322,7 @@ fn errors_name_the_file() {
         &DtmReadOptions {
             max_cell_size: None,
             band: 2,
+            ..DtmReadOptions::default()
         },
     ));
     assert!(
@@ -431,4 +437,57 @@ fn compound_crs_survives_the_round_trip() {
     )
     .unwrap();
     assert_eq!(w.width(), 2);
+}
+
+/// Issue 15, point 4: fill values the band does not declare (1e30, −1e6), infinities and NaN
+/// were used as terrain, or made nodata without a word; they are nodata and counted, and the
+/// plausible range can be widened.
+#[test]
+fn issue15_implausible_and_non_finite_heights_are_counted_as_nodata() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut data: Vec<f32> = (0..W * H).map(|i| 100.0 + (i % 7) as f32).collect();
+    data[3 * W + 5] = 1e30;
+    data[4 * W + 5] = -1e6;
+    data[6 * W + 5] = f32::NAN;
+    data[7 * W + 5] = NODATA as f32;
+    data[8 * W + 5] = 9500.0;
+    let path = dir.path().join("fills.tif");
+    write_geotiff_f32(&path, W, H, gt(), &l93(), &data, Some(NODATA)).unwrap();
+    {
+        // sitecast's writer refuses infinities: GDAL writes one, as another tool would.
+        let ds = gdal::Dataset::open_ex(
+            &path,
+            gdal::DatasetOptions {
+                open_flags: gdal::GdalOpenFlags::GDAL_OF_UPDATE,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut band = ds.rasterband(1).unwrap();
+        let mut cell = gdal::raster::Buffer::new((1, 1), vec![f32::INFINITY]);
+        band.write((5, 5), (1, 1), &mut cell).unwrap();
+    }
+    let d = Dtm::read_all(&path, &DtmReadOptions::default()).unwrap();
+    let rejected = d.rejected_cells();
+    assert_eq!((rejected.non_finite, rejected.implausible), (2, 3));
+    // The declared nodata cell is nodata too, but not counted as rejected.
+    assert_eq!(d.nodata_count(), 6);
+    assert!(d.height_at_cell(5, 3).is_none() && d.height_at_cell(5, 8).is_none());
+    // A Himalayan user widens the range: 9500 m is kept, the fills are not.
+    let wide = Dtm::read_all(
+        &path,
+        &DtmReadOptions {
+            plausible_heights_m: [-500.0, 10_000.0],
+            ..DtmReadOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(wide.rejected_cells().implausible, 2);
+    assert_eq!(wide.height_at_cell(5, 8), Some(9500.0));
+    let backwards = DtmReadOptions {
+        plausible_heights_m: [100.0, -100.0],
+        ..DtmReadOptions::default()
+    };
+    let e = Dtm::read_all(&path, &backwards).unwrap_err().to_string();
+    assert!(e.contains("fills.tif") && e.contains("min < max"), "{e}");
 }

@@ -14,8 +14,10 @@
 //!   the **median** of the footprint's vertex Z values (BD TOPO stores the gutter altitude there;
 //!   the median ignores a stray vertex at a wrong altitude). Attribute heights are above the
 //!   base. A missing value (null, absent, no Z) falls through to the next source silently; a
-//!   present value that is not a number or gives a height below [`MIN_HEIGHT_M`] falls through
-//!   and is reported in [`BuildingReport::repaired`]. No source left → skipped.
+//!   present value that is not a number, or gives a height below [`MIN_HEIGHT_M`] or above
+//!   [`BuildingOptions::max_height_m`] (default [`MAX_HEIGHT_M`]: `HAUTEUR` = 1e9 is a fill
+//!   value, not a tower), falls through and is reported in [`BuildingReport::repaired`]. No
+//!   source left → skipped.
 //! * **Solid.** The roof is a constrained Delaunay triangulation (spade) of all rings, keeping the
 //!   triangles whose centroid is inside an exterior and outside its holes; multipolygon parts are
 //!   one object (their union). The floor is the roof reversed at `base_z`; walls stand on every
@@ -59,6 +61,9 @@ use triangulate::{triangulate, Outline, Region};
 /// The lowest building height accepted from a height source, metres: lower values (zero,
 /// negative, a Z below the ground) are treated as unusable and the next source is tried.
 pub const MIN_HEIGHT_M: f64 = 0.01;
+
+/// Default of [`BuildingOptions::max_height_m`]: above any building (the tallest, 828 m).
+pub const MAX_HEIGHT_M: f64 = 1000.0;
 
 /// Where a building's roof altitude comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -120,6 +125,10 @@ pub struct BuildingOptions {
     pub id_field: Option<String>,
     /// The first object id (default [`FIRST_OBJECT_ID`]; must be at least that).
     pub first_id: u32,
+    /// A source giving a building taller than this (metres above its base) is not believed —
+    /// a fill value such as `HAUTEUR` = 1e9 — and the next source is tried, as for a height
+    /// below [`MIN_HEIGHT_M`] (default [`MAX_HEIGHT_M`]).
+    pub max_height_m: f64,
 }
 
 impl Default for BuildingOptions {
@@ -137,6 +146,7 @@ impl Default for BuildingOptions {
             base: BaseHeight::Minimum,
             id_field: Some("ID".into()),
             first_id: FIRST_OBJECT_ID,
+            max_height_m: MAX_HEIGHT_M,
         }
     }
 }
@@ -241,6 +251,12 @@ fn validate(options: &BuildingOptions) -> Result<(), String> {
             return Err(format!("base percentile {p} is not in [0, 100]"));
         }
     }
+    if !(options.max_height_m.is_finite() && options.max_height_m > MIN_HEIGHT_M) {
+        return Err(format!(
+            "the maximum building height {} m must be finite and above {MIN_HEIGHT_M} m",
+            options.max_height_m
+        ));
+    }
     if options.first_id < FIRST_OBJECT_ID {
         return Err(format!(
             "first object id {} is reserved (0 = no object, 1 = terrain); use {FIRST_OBJECT_ID} or more",
@@ -319,7 +335,9 @@ fn build(
     let mut rejected = Vec::new();
     for (source_index, source) in options.sources.iter().enumerate() {
         match top_from(source, footprint, base_z) {
-            Ok(Some(top_z)) if top_z - base_z >= MIN_HEIGHT_M => {
+            Ok(Some(top_z))
+                if (MIN_HEIGHT_M..=options.max_height_m).contains(&(top_z - base_z)) =>
+            {
                 repairs.extend(
                     rejected
                         .iter()
@@ -333,10 +351,16 @@ fn build(
                     source: source_index,
                 });
             }
-            Ok(Some(top_z)) => rejected.push(format!(
+            Ok(Some(top_z)) if top_z - base_z < MIN_HEIGHT_M => rejected.push(format!(
                 "{} gives a height of {:.3} m above the ground (below {MIN_HEIGHT_M} m)",
                 source.label(),
                 top_z - base_z
+            )),
+            Ok(Some(top_z)) => rejected.push(format!(
+                "{} gives a height of {:.6e} m above the ground (above the plausible {} m)",
+                source.label(),
+                top_z - base_z,
+                options.max_height_m
             )),
             Ok(None) => {}
             Err(why) => rejected.push(why),

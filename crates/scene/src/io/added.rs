@@ -19,9 +19,16 @@ use super::{check_read, extension, read_error};
 use crate::error::SceneError;
 use crate::mesh::{Mesh, ObjectInfo, ObjectKind, NO_OBJECT};
 
+/// How far an added mesh's vertices may lie from its placement, metres: a bridge or a
+/// building, not a region.
+pub const MAX_ADDED_REACH_M: f64 = 20_000.0;
+
 /// Reads the mesh in `path` (`.obj`, `.gltf` or `.glb`), places its origin at `at` (world
 /// position, site CRS, metres), expresses it in `frame` and tags every triangle with `id`
-/// (≥ 2). The object row gives the source and the lowest and highest world z.
+/// (≥ 2). The object row gives the source and the lowest and highest world z. A vertex
+/// beyond a plausible object (world height outside the DTM's plausible heights plus
+/// [`crate::buildings::MAX_HEIGHT_M`], or farther than [`MAX_ADDED_REACH_M`] from `at`) is an
+/// error.
 pub fn read_added_mesh(
     path: &Path,
     at: [f64; 3],
@@ -55,6 +62,26 @@ pub fn read_added_mesh(
         return Err(read_error(path, format!("non-finite vertex {p:?}")));
     }
     let origin = Vector3::from(at);
+    // Heights on Earth, plus the tallest structure: a vertex beyond is a unit or export error
+    // (1e12 m), which would otherwise stretch the scene's bounds and its BVH.
+    let [lowest, highest] = sitecast_geo::dtm::PLAUSIBLE_HEIGHTS_M;
+    let highest = highest + crate::buildings::MAX_HEIGHT_M;
+    if let Some((k, p)) = points.iter().enumerate().find(|(_, p)| {
+        let z = at[2] + p[2];
+        !(lowest..=highest).contains(&z) || p[0].hypot(p[1]) > MAX_ADDED_REACH_M
+    }) {
+        return Err(read_error(
+            path,
+            format!(
+                "vertex {} at {:?} m from its placement (world height {:.6e} m) is beyond a \
+                 plausible object: heights [{lowest}, {highest}] m, within {MAX_ADDED_REACH_M} m \
+                 of --at; check the file's units and --at",
+                k + 1,
+                p,
+                at[2] + p[2]
+            ),
+        ));
+    }
     let mut z_range = (f64::INFINITY, f64::NEG_INFINITY);
     let positions = points
         .iter()
