@@ -14,6 +14,7 @@ use clap::{Args, ValueEnum};
 use serde_json::json;
 use sitecast_camera::CameraFile;
 use sitecast_depth::bvh::BuildQuality;
+use sitecast_depth::distribution::Histogram;
 use sitecast_depth::outputs::{
     names, peak_memory_bytes, write_depth_folder, DepthSummary, OutputOptions,
 };
@@ -67,6 +68,10 @@ pub struct DepthArgs {
     /// inside a building or below the terrain, or under 2 % of its pixels on a surface.
     #[arg(long)]
     allow_implausible_camera: bool,
+    /// Memory the rendering may use: 8G, 512M… (default: half the machine's memory). Sizes
+    /// beyond it (image size × samples², range / bin width) are refused before allocating.
+    #[arg(long, value_parser = crate::memory::parse_bytes)]
+    max_memory: Option<u64>,
 }
 
 /// Below this fraction of pixels on a surface, a camera is taken to be misplaced or misposed
@@ -134,6 +139,21 @@ pub fn run(args: DepthArgs, ui: &Ui) -> Result<(), Failure> {
         ))
     })?;
     step.finish_and_clear();
+    let budget = args
+        .max_memory
+        .unwrap_or_else(crate::memory::default_budget);
+    crate::memory::check(
+        &format!(
+            "rendering {} × {} pixels at {} × {} rays each (camera '{}')",
+            camera.model.width(),
+            camera.model.height(),
+            args.samples,
+            args.samples,
+            args.camera.display()
+        ),
+        RayGrid::memory_bytes(&camera.model, args.samples),
+        budget,
+    )?;
     let step = ui.step("tracing rays");
     let rays = RayGrid::new(&camera.model, &geo_pose.pose, args.samples);
     let (maps, stats) = renderer.render(&rays);
@@ -155,6 +175,21 @@ pub fn run(args: DepthArgs, ui: &Ui) -> Result<(), Failure> {
         )));
     }
 
+    if let Some(bin_width) = args.bin_width {
+        let farthest = maps
+            .range
+            .iter()
+            .copied()
+            .filter(|r| r.is_finite())
+            .fold(0.0f32, f32::max);
+        crate::memory::check(
+            &format!(
+                "the depth histogram to {farthest:.0} m in bins of --bin-width {bin_width:e} m"
+            ),
+            Histogram::memory_bytes(f64::from(farthest), bin_width),
+            budget,
+        )?;
+    }
     let step = ui.step("writing the maps");
     let mut set = OutputSet::new(&args.out).map_err(Failure::failed)?;
     let mut staged = HashMap::new();

@@ -7,6 +7,7 @@ mod calibrate;
 mod camera;
 mod depth;
 mod failure;
+mod memory;
 mod mesh;
 mod progress;
 mod report;

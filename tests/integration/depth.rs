@@ -350,3 +350,72 @@ fn issue15_a_camera_that_cannot_see_the_scene_is_refused() {
         assert!(out_dir.join("depth.tif").is_file(), "{label}");
     }
 }
+
+/// Issue 15, point 5: sizes that drive an allocation aborted the program (exit 134:
+/// "memory allocation of 13117762695312504 bytes failed" for `--bin-width 1e-12`, and an image
+/// of 200000 × 200000 pixels); they are refused before allocating, with the estimate and the
+/// budget, and leave nothing behind — not even a staging folder.
+#[test]
+fn issue15_sizes_beyond_the_memory_budget_are_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = mesh_site(dir.path(), &site("camera.json"));
+    let out_dir = dir.path().join("depth");
+    let out = sitecast!(
+        "depth",
+        "--camera",
+        site("camera.json"),
+        "--scene",
+        &scene,
+        "--out",
+        &out_dir,
+        "--bin-width=1e-12"
+    );
+    assert_bad_input(&out);
+    let err = stderr(&out);
+    assert!(
+        err.contains("--bin-width 1e-12") && err.contains("--max-memory"),
+        "{err}"
+    );
+    let mut huge = json(&site("camera.json"));
+    huge["image_size"] = serde_json::json!([200000, 200000]);
+    let huge_path = dir.path().join("huge.json");
+    std::fs::write(&huge_path, huge.to_string()).unwrap();
+    let out = sitecast!("depth", "--camera", &huge_path, "--scene", &scene, "--out", &out_dir);
+    assert_bad_input(&out);
+    assert!(
+        stderr(&out).contains("200000 × 200000 pixels"),
+        "{}",
+        stderr(&out)
+    );
+    // A budget that the bundled camera's maps exceed, and one they fit in.
+    let out = sitecast!(
+        "depth",
+        "--camera",
+        site("camera.json"),
+        "--scene",
+        &scene,
+        "--out",
+        &out_dir,
+        "--max-memory",
+        "10M"
+    );
+    assert_bad_input(&out);
+    assert!(!out_dir.exists());
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        2,
+        "only the scene and huge.json: no staging folder"
+    );
+    let out = sitecast!(
+        "depth",
+        "--camera",
+        site("camera.json"),
+        "--scene",
+        &scene,
+        "--out",
+        &out_dir,
+        "--max-memory",
+        "1G"
+    );
+    assert_success(&out);
+}

@@ -26,6 +26,13 @@ pub struct Histogram {
 }
 
 impl Histogram {
+    /// The bytes of the histogram of values up to `max` metres in bins of `bin_width`: for
+    /// checking a budget before [`Histogram::of`] allocates it.
+    pub fn memory_bytes(max: f64, bin_width: f64) -> u64 {
+        let bins = (max.max(0.0) / bin_width).floor() + 1.0;
+        (bins * std::mem::size_of::<u64>() as f64).min(u64::MAX as f64) as u64
+    }
+
     /// Histogram of finite non-negative `values` in bins of `bin_width` (> 0) metres from 0 to
     /// past the largest value. Other values are ignored.
     pub fn of(values: &[f64], bin_width: f64) -> Histogram {

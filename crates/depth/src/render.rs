@@ -145,6 +145,22 @@ pub struct RayGrid {
 }
 
 impl RayGrid {
+    /// The bytes that building a grid for `camera` at `samples` and rendering it allocate at
+    /// their peak: the rays' directions and hits (one per sub-sample, in whole tiles) and the
+    /// pixel maps (range, z-depth, id, normal, class). For checking a budget before
+    /// allocating.
+    pub fn memory_bytes(camera: &CameraModel, samples: u32) -> u64 {
+        let n = u64::from(samples.clamp(1, MAX_SAMPLES));
+        let (w, h) = (u64::from(camera.width()), u64::from(camera.height()));
+        let tiles = (w * n).div_ceil(TILE as u64) * (h * n).div_ceil(TILE as u64);
+        let rays = tiles * PACKET as u64;
+        let per_ray = (std::mem::size_of::<Option<[f32; 3]>>()
+            + std::mem::size_of::<Option<(u32, f32)>>()) as u64;
+        let per_pixel = (4 + 4 + 4 + 12 + std::mem::size_of::<PixelClass>()) as u64;
+        rays.saturating_mul(per_ray)
+            .saturating_add((w * h).saturating_mul(per_pixel))
+    }
+
     /// The rays of `camera` at `pose` with `samples` × `samples` rays per pixel.
     pub fn new(camera: &CameraModel, pose: &Pose, samples: u32) -> RayGrid {
         let start = Instant::now();
