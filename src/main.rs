@@ -5,6 +5,7 @@
 
 mod calibrate;
 mod camera;
+mod clobber;
 mod depth;
 mod failure;
 mod memory;

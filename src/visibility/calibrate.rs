@@ -559,6 +559,13 @@ pub fn read_series(index: &Path, images: &Path) -> Result<SeriesIndex, Failure> 
 }
 
 pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
+    let mut inputs = vec![
+        ("--index", args.index.as_path()),
+        ("--camera", args.camera.as_path()),
+        ("--lambertian", args.lambertian.as_path()),
+    ];
+    inputs.extend(args.clear_index.as_deref().map(|p| ("--clear-index", p)));
+    crate::clobber::refuse_output_over_input("--out", &args.out, &inputs)?;
     for (name, v) in [
         ("--clear-visibility", Some(args.clear_visibility)),
         ("--fit-max-visibility", args.fit_max_visibility),

@@ -49,6 +49,11 @@ pub struct EstimateArgs {
 }
 
 pub fn run(args: EstimateArgs, ui: &Ui) -> Result<(), Failure> {
+    crate::clobber::refuse_output_over_input(
+        "--out",
+        &args.out,
+        &[("--index", &args.index), ("--model", &args.model)],
+    )?;
     let model_file = ModelFile::read(&args.model).map_err(Failure::bad_input)?;
     let inputs = &model_file.inputs;
     let weights = WeightInputs::read(&inputs.depth, &inputs.lambertian)?.weights(

@@ -587,3 +587,33 @@ fn issue_14_flagged_estimates_name_their_bound_and_table1_is_made_three_ways() {
     let ways = std::fs::read_to_string(eval.join("table1_ways.csv")).unwrap();
     assert_eq!(ways.lines().count(), 1 + 3 * 5);
 }
+
+/// Issue 15, point 7: `visibility estimate --out I.csv --index I.csv` destroyed the index; an
+/// output that is one of the inputs (under any name) is refused before anything is written.
+#[test]
+fn issue15_an_output_over_an_input_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let index = dir.path().join("index.csv");
+    std::fs::copy(site("series/index.csv"), &index).unwrap();
+    let before = std::fs::read(&index).unwrap();
+    let same = dir.path().join(".").join("index.csv");
+    let out = sitecast!(
+        "visibility",
+        "estimate",
+        "--model",
+        "model.json",
+        "--images",
+        site("series"),
+        "--index",
+        &index,
+        "--out",
+        &same
+    );
+    assert_bad_input(&out);
+    assert!(
+        stderr(&out).contains("is the --index file"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(std::fs::read(&index).unwrap(), before);
+}
