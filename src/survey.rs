@@ -80,6 +80,27 @@ struct Candidate {
     prediction: ErrorPrediction,
 }
 
+/// Candidate yaws a survey renders at most.
+const MAX_YAWS: usize = 3600;
+
+/// The folder of each of `count` yaws from `first` every `step` degrees: `yaw_+020.0`, with as
+/// many decimals as the step needs for every name to be exact (a 0.25° step gives
+/// `yaw_+020.25`), so that no two candidates share a folder.
+fn yaw_folder_names(first: f64, step: f64, count: usize) -> Vec<String> {
+    let decimals = (1..=9)
+        .find(|&d| {
+            let scaled = step * 10f64.powi(d);
+            (scaled - scaled.round()).abs() < 1e-6 * scaled.max(1.0)
+        })
+        .unwrap_or(9) as usize;
+    (0..count)
+        .map(|k| {
+            let yaw = first + k as f64 * step;
+            format!("yaw_{yaw:+0width$.decimals$}", width = decimals + 5)
+        })
+        .collect()
+}
+
 pub fn run(args: SurveyArgs, ui: &Ui) -> Result<(), Failure> {
     if !(args.step.is_finite() && args.step > 0.0) {
         return Err(Failure::usage(format!(
@@ -87,6 +108,15 @@ pub fn run(args: SurveyArgs, ui: &Ui) -> Result<(), Failure> {
             args.step
         )));
     }
+    let count = ((args.yaw.1 - args.yaw.0) / args.step + 1e-9).floor() as usize + 1;
+    if count > MAX_YAWS {
+        return Err(Failure::usage(format!(
+            "--yaw {}..{} at --step {} is {count} candidate cameras, each rendered: at most \
+             {MAX_YAWS} (e.g. 360° every 0.1°); take a coarser step or a narrower sweep",
+            args.yaw.0, args.yaw.1, args.step
+        )));
+    }
+    let names = yaw_folder_names(args.yaw.0, args.step, count);
     if !(args.relative_sigma.is_finite() && args.relative_sigma > 0.0) {
         return Err(Failure::usage(format!(
             "--relative-sigma {}: must be a positive number",
@@ -113,12 +143,11 @@ pub fn run(args: SurveyArgs, ui: &Ui) -> Result<(), Failure> {
 
     let survey = layout.root.join("survey");
     std::fs::create_dir_all(&survey).map_err(Failure::failed)?;
-    let count = ((args.yaw.1 - args.yaw.0) / args.step + 1e-9).floor() as usize + 1;
     let bar = ui.bar(count as u64, "yaws");
     let mut candidates = Vec::with_capacity(count);
-    for k in 0..count {
+    for (k, name) in names.iter().enumerate() {
         let yaw = args.yaw.0 + k as f64 * args.step;
-        let dir = survey.join(format!("yaw_{yaw:+06.1}"));
+        let dir = survey.join(name);
         std::fs::create_dir_all(&dir).map_err(Failure::failed)?;
         let mut candidate = camera.clone();
         candidate.pose = Some(sitecast_camera::GeoPose {
@@ -344,5 +373,27 @@ fn print_table(candidates: &[Candidate], a: &Assumptions) {
             row.push_str(&format!(" {:>7.1}%", 100.0 * range.mean_relative_error));
         }
         println!("{row}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn issue15_yaw_folders_are_exact_and_distinct() {
+        assert_eq!(
+            yaw_folder_names(-10.0, 10.0, 3),
+            ["yaw_-010.0", "yaw_+000.0", "yaw_+010.0"]
+        );
+        assert_eq!(
+            yaw_folder_names(20.0, 0.25, 2),
+            ["yaw_+020.00", "yaw_+020.25"]
+        );
+        // --step 0.0001 named every folder to 0.1°: 1000 candidates overwrote each other.
+        let fine = yaw_folder_names(0.0, 0.0001, 3600);
+        let distinct: std::collections::HashSet<&String> = fine.iter().collect();
+        assert_eq!(distinct.len(), fine.len());
+        assert_eq!(fine[1], "yaw_+000.0001");
     }
 }

@@ -394,3 +394,28 @@ fn issue8_survey_predicts_the_error_per_range_for_each_yaw() {
     );
     assert_bad_input(&out);
 }
+
+/// Issue 15, point 6: `survey --step 0.0001` ran without end; a sweep beyond 3600 candidate
+/// cameras is refused before any step runs.
+#[test]
+fn issue15_a_survey_sweep_without_end_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let out = sitecast!(
+        "survey",
+        site("site.toml"),
+        "--out",
+        &run,
+        "--yaw",
+        "0..360",
+        "--step",
+        "0.0001"
+    );
+    assert_bad_input(&out);
+    assert!(
+        stderr(&out).contains("3600001 candidate cameras"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!run.exists());
+}
