@@ -174,6 +174,7 @@ pub fn run_steps(
                 .as_ref()
                 .is_some_and(|k| cache::is_fresh(&layout.root, step, k));
         let started = Instant::now();
+        let mut step_warnings = Vec::new();
         if fresh {
             log.line(&format!(
                 "--- {}: cached ({})",
@@ -193,7 +194,7 @@ pub fn run_steps(
                     std::fs::create_dir_all(parent).map_err(Failure::failed)?;
                 }
             }
-            execute(step, &config, &mut log)?;
+            let warnings = execute(step, &config, &mut log)?;
             let seconds = started.elapsed().as_secs_f64();
             if let Some(key) = key {
                 cache::store(&layout.root, step, key, seconds).map_err(Failure::failed)?;
@@ -204,16 +205,35 @@ pub fn run_steps(
             ))?;
             record.steps[i].status = Status::Ran;
             record.steps[i].seconds = Some(seconds);
+            step_warnings = warnings;
         }
         let status = if fresh { "cached" } else { "ran" };
+        let counted = match step_warnings.len() {
+            0 => String::new(),
+            1 => "  1 warning".to_string(),
+            n => format!("  {n} warnings"),
+        };
         ui.note(
             &bar,
             format!(
-                "{:<11}{status:<7}{:>7.1} s",
+                "{:<11}{status:<7}{:>7.1} s{counted}",
                 step.name.as_str(),
                 started.elapsed().as_secs_f64()
             ),
         );
+        for w in step_warnings.iter().take(MAX_LISTED_WARNINGS) {
+            ui.note(&bar, format!("  warning: {w}"));
+        }
+        if step_warnings.len() > MAX_LISTED_WARNINGS {
+            ui.note(
+                &bar,
+                format!(
+                    "  … and {} more warnings in {}",
+                    step_warnings.len() - MAX_LISTED_WARNINGS,
+                    log.path.display()
+                ),
+            );
+        }
         tracing::debug!("{}: {status}", step.name.as_str());
         bar.inc(1);
         write_record(&layout, &record)?;
@@ -227,6 +247,9 @@ pub fn run_steps(
 fn now() -> String {
     chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Secs, true)
 }
+
+/// Warnings of one step listed on the console; the rest are counted (all are in run.log).
+const MAX_LISTED_WARNINGS: usize = 10;
 
 /// Which steps of the plan run.
 fn select(plan: &[Step], selection: &Selection) -> Result<Vec<bool>, Failure> {
@@ -287,7 +310,9 @@ fn write_record(layout: &Layout, record: &RunRecord) -> Result<(), Failure> {
 }
 
 /// Runs one step as a child `sitecast` process, its stdout and stderr appended to the log.
-fn execute(step: &Step, config: &Config, log: &mut RunLog) -> Result<(), Failure> {
+/// Runs one step as its own command, its output appended to run.log; returns the warnings it
+/// printed (non-fatal problems the console summary lists: missing images, GPS outliers…).
+fn execute(step: &Step, config: &Config, log: &mut RunLog) -> Result<Vec<String>, Failure> {
     let program = std::env::current_exe().map_err(Failure::failed)?;
     let start = log.position()?;
     let status = Command::new(program)
@@ -299,7 +324,7 @@ fn execute(step: &Step, config: &Config, log: &mut RunLog) -> Result<(), Failure
         .status()
         .map_err(Failure::failed)?;
     if status.success() {
-        return Ok(());
+        return Ok(log.warnings_since(start));
     }
     let error = log
         .last_error_since(start)
@@ -352,6 +377,24 @@ impl RunLog {
     }
 
     /// The last `error: …` line a step wrote after `start`.
+    /// The warnings written since `start`: the commands' own `warning: …` lines and the log's
+    /// `WARN …` records.
+    fn warnings_since(&mut self, start: u64) -> Vec<String> {
+        let mut text = String::new();
+        if self.file.seek(SeekFrom::Start(start)).is_err()
+            || (&self.file).read_to_string(&mut text).is_err()
+        {
+            return Vec::new();
+        }
+        text.lines()
+            .filter_map(|line| {
+                line.strip_prefix("warning: ")
+                    .or_else(|| line.trim_start().strip_prefix("WARN "))
+            })
+            .map(|w| w.trim().to_string())
+            .collect()
+    }
+
     fn last_error_since(&mut self, start: u64) -> Option<String> {
         self.file.seek(SeekFrom::Start(start)).ok()?;
         let mut text = String::new();

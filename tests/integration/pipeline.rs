@@ -419,3 +419,49 @@ fn issue15_a_survey_sweep_without_end_is_refused() {
     );
     assert!(!run.exists());
 }
+
+/// Issue 15, point 10: `sitecast run` showed only "calibrate ran" while a GPS blunder was
+/// flagged in run.log; the console now lists each step's warnings under its line.
+#[test]
+fn issue15_run_lists_each_steps_warnings_on_the_console() {
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = dir.path().join("site");
+    std::fs::create_dir_all(site_dir.join("calibration")).unwrap();
+    // The bundled site.toml, its inputs read where they are but the views from here.
+    let mut toml = std::fs::read_to_string(site("site.toml")).unwrap();
+    for file in [
+        "dtm.tif",
+        "buildings.gpkg",
+        "series/images",
+        "series/index.csv",
+        "series/truth/lambertian.png",
+    ] {
+        let absolute = site(file).display().to_string();
+        toml = toml.replace(&format!("\"{file}\""), &format!("{absolute:?}"));
+    }
+    std::fs::write(site_dir.join("site.toml"), toml).unwrap();
+    let mut views = json(&site("calibration/views.json"));
+    let x = views["views"][7]["antenna"]["x"].as_f64().unwrap();
+    views["views"][7]["antenna"]["x"] = serde_json::json!(x + 500.0);
+    std::fs::write(site_dir.join("calibration/views.json"), views.to_string()).unwrap();
+    let run = dir.path().join("run");
+    let out = sitecast!(
+        "run",
+        site_dir.join("site.toml"),
+        "--out",
+        &run,
+        "--steps",
+        "calibrate"
+    );
+    assert_success(&out);
+    let console = stderr(&out);
+    let line = console
+        .lines()
+        .find(|l| l.starts_with("calibrate"))
+        .unwrap_or_else(|| panic!("{console}"));
+    assert!(line.contains("warning"), "{console}");
+    assert!(
+        console.contains("warning: GPS outlier(s)") && console.contains("img_0008"),
+        "{console}"
+    );
+}
