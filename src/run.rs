@@ -71,6 +71,9 @@ struct StepRecord {
     status: Status,
     seconds: Option<f64>,
     command: String,
+    /// Why the step failed, when it did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
 }
 
 #[derive(Clone, Copy, PartialEq, Serialize)]
@@ -81,6 +84,8 @@ enum Status {
     NotRun,
     /// The step being run (the report sees itself so).
     Running,
+    /// The step ran and failed (its `error` says why); the run stopped there.
+    Failed,
 }
 
 pub fn run(args: RunArgs, ui: &Ui) -> Result<(), Failure> {
@@ -146,6 +151,7 @@ pub fn run_steps(
                 status: Status::NotRun,
                 seconds: None,
                 command: step.argv.display(),
+                error: None,
             })
             .collect(),
     };
@@ -194,7 +200,17 @@ pub fn run_steps(
                     std::fs::create_dir_all(parent).map_err(Failure::failed)?;
                 }
             }
-            let warnings = execute(step, &config, &mut log)?;
+            let warnings = match execute(step, &config, &mut log) {
+                Ok(warnings) => warnings,
+                Err(failure) => {
+                    record.steps[i].status = Status::Failed;
+                    record.steps[i].seconds = Some(started.elapsed().as_secs_f64());
+                    record.steps[i].error = Some(failure.to_string());
+                    record.finished = Some(now());
+                    write_record(&layout, &record)?;
+                    return Err(failure);
+                }
+            };
             let seconds = started.elapsed().as_secs_f64();
             if let Some(key) = key {
                 cache::store(&layout.root, step, key, seconds).map_err(Failure::failed)?;

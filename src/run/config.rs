@@ -298,8 +298,91 @@ impl Config {
         }
     }
 
+    /// Values every step would refuse, found before any step runs: the site CRS, and the
+    /// numbers that must be positive (a step would otherwise fail after the ones before it
+    /// ran, without the key or the line).
+    fn check_values(&self) -> Result<(), ConfigError> {
+        let s = &self.site;
+        let crs = s.site.crs.get_ref();
+        match sitecast_geo::Crs::from_user_input(crs) {
+            Ok(c) if c.is_projected() => {}
+            Ok(_) => {
+                return Err(self.key_error(
+                    &s.site.crs.span(),
+                    "[site] crs",
+                    format!(
+                        "'{crs}' is not a projected CRS: the site needs metres (e.g. EPSG:2154)"
+                    ),
+                ))
+            }
+            Err(e) => return Err(self.key_error(&s.site.crs.span(), "[site] crs", e)),
+        }
+        let positive: [(&str, &Value<f64>); 15] = [
+            ("[calibration] gps_sigma", &s.calibration.gps_sigma),
+            ("[calibration] square_size", &s.calibration.square_size),
+            (
+                "[calibration] ransac_threshold",
+                &s.calibration.ransac_threshold,
+            ),
+            ("[scene] radius", &s.scene.radius),
+            ("[scene] max_error", &s.scene.max_error),
+            ("[scene] max_pixel_error", &s.scene.max_pixel_error),
+            (
+                "[scene] full_resolution_radius",
+                &s.scene.full_resolution_radius,
+            ),
+            ("[scene] level_height", &s.scene.level_height),
+            ("[scene] default_height", &s.scene.default_height),
+            ("[scene] max_building_height", &s.scene.max_building_height),
+            ("[depth] max_range", &s.depth.max_range),
+            ("[depth] bin_width", &s.depth.bin_width),
+            (
+                "[visibility] fit_max_visibility",
+                &s.visibility.fit_max_visibility,
+            ),
+            (
+                "[visibility] clear_visibility",
+                &s.visibility.clear_visibility,
+            ),
+            ("[visibility] gamma", &s.visibility.gamma),
+        ];
+        for (key, value) in positive {
+            if let Some(v) = value {
+                let x = *v.get_ref();
+                if !(x.is_finite() && x > 0.0) {
+                    return Err(self.key_error(
+                        &v.span(),
+                        key,
+                        format!("{x} must be a positive number"),
+                    ));
+                }
+            }
+        }
+        if let Some(v) = &s.scene.plausible_heights {
+            let [lo, hi] = *v.get_ref();
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(self.key_error(
+                    &v.span(),
+                    "[scene] plausible_heights",
+                    format!("[{lo}, {hi}] must be finite with min < max"),
+                ));
+            }
+        }
+        if let Some(v) = &s.depth.samples {
+            if !(1..=8).contains(v.get_ref()) {
+                return Err(self.key_error(
+                    &v.span(),
+                    "[depth] samples",
+                    format!("{} must be 1 to 8", v.get_ref()),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     fn check(&self) -> Result<(), ConfigError> {
         self.calibration_source()?;
+        self.check_values()?;
         let s = &self.site;
         let mut inputs: Vec<(&str, &Spanned<PathBuf>)> = vec![("[scene] dtm", &s.scene.dtm)];
         let c = &s.calibration;
@@ -372,6 +455,36 @@ mod tests {
             views,
             std::path::absolute(dir.path()).unwrap().join("views.json")
         );
+    }
+
+    /// Issue 15, point 9: these were caught only after calibrate ran, without key or line.
+    #[test]
+    fn issue15_bad_values_are_found_before_any_step_with_their_line() {
+        let dir = tempfile::tempdir().unwrap();
+        for (text, key, line) in [
+            (MINIMAL.replace("EPSG:2154", "EPSG:abc"), "[site] crs", 3),
+            (MINIMAL.replace("EPSG:2154", "EPSG:4326"), "[site] crs", 3),
+            (format!("{MINIMAL}radius = -5\n"), "[scene] radius", 10),
+            (
+                format!("{MINIMAL}max_pixel_error = -3\n"),
+                "[scene] max_pixel_error",
+                10,
+            ),
+            (
+                format!("{MINIMAL}\n[depth]\nsamples = 0\n"),
+                "[depth] samples",
+                12,
+            ),
+        ] {
+            let message = Config::read(&write(dir.path(), &text))
+                .err()
+                .unwrap()
+                .to_string();
+            assert!(
+                message.contains(key) && message.contains(&format!("line {line}")),
+                "{key}: {message}"
+            );
+        }
     }
 
     #[test]

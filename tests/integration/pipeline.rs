@@ -420,14 +420,14 @@ fn issue15_a_survey_sweep_without_end_is_refused() {
     assert!(!run.exists());
 }
 
-/// Issue 15, point 10: `sitecast run` showed only "calibrate ran" while a GPS blunder was
-/// flagged in run.log; the console now lists each step's warnings under its line.
-#[test]
-fn issue15_run_lists_each_steps_warnings_on_the_console() {
-    let dir = tempfile::tempdir().unwrap();
-    let site_dir = dir.path().join("site");
+/// The bundled site.toml in `dir/site`, its inputs read where they are but its views.json
+/// from there, with `edit` applied.
+fn site_with_views(
+    dir: &std::path::Path,
+    edit: impl FnOnce(&mut serde_json::Value),
+) -> std::path::PathBuf {
+    let site_dir = dir.join("site");
     std::fs::create_dir_all(site_dir.join("calibration")).unwrap();
-    // The bundled site.toml, its inputs read where they are but the views from here.
     let mut toml = std::fs::read_to_string(site("site.toml")).unwrap();
     for file in [
         "dtm.tif",
@@ -441,18 +441,22 @@ fn issue15_run_lists_each_steps_warnings_on_the_console() {
     }
     std::fs::write(site_dir.join("site.toml"), toml).unwrap();
     let mut views = json(&site("calibration/views.json"));
-    let x = views["views"][7]["antenna"]["x"].as_f64().unwrap();
-    views["views"][7]["antenna"]["x"] = serde_json::json!(x + 500.0);
+    edit(&mut views);
     std::fs::write(site_dir.join("calibration/views.json"), views.to_string()).unwrap();
+    site_dir.join("site.toml")
+}
+
+/// Issue 15, point 10: `sitecast run` showed only "calibrate ran" while a GPS blunder was
+/// flagged in run.log; the console now lists each step's warnings under its line.
+#[test]
+fn issue15_run_lists_each_steps_warnings_on_the_console() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = site_with_views(dir.path(), |views| {
+        let x = views["views"][7]["antenna"]["x"].as_f64().unwrap();
+        views["views"][7]["antenna"]["x"] = serde_json::json!(x + 500.0);
+    });
     let run = dir.path().join("run");
-    let out = sitecast!(
-        "run",
-        site_dir.join("site.toml"),
-        "--out",
-        &run,
-        "--steps",
-        "calibrate"
-    );
+    let out = sitecast!("run", &toml, "--out", &run, "--steps", "calibrate");
     assert_success(&out);
     let console = stderr(&out);
     let line = console
@@ -464,4 +468,37 @@ fn issue15_run_lists_each_steps_warnings_on_the_console() {
         console.contains("warning: GPS outlier(s)") && console.contains("img_0008"),
         "{console}"
     );
+}
+
+/// Issue 15, point 9: run.json recorded a failed step as `not_run`; it is `failed`, with the
+/// error the run stopped on.
+#[test]
+fn issue15_a_failed_step_is_recorded_as_failed() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = site_with_views(dir.path(), |views| {
+        for (k, view) in views["views"]
+            .as_array_mut()
+            .unwrap()
+            .iter_mut()
+            .enumerate()
+        {
+            let x = view["antenna"]["x"].as_f64().unwrap();
+            view["antenna"]["x"] = serde_json::json!(x + 700.0 * (k as f64 - 17.0));
+        }
+    });
+    let run = dir.path().join("run");
+    let out = sitecast!("run", &toml, "--out", &run);
+    assert_bad_input(&out);
+    let record = json(&run.join("run.json"));
+    let calibrate = &record["steps"][0];
+    assert_eq!(calibrate["name"], "calibrate");
+    assert_eq!(calibrate["status"], "failed", "{record}");
+    assert!(
+        calibrate["error"]
+            .as_str()
+            .unwrap()
+            .contains("antenna positions"),
+        "{record}"
+    );
+    assert_eq!(record["steps"][1]["status"], "not_run");
 }

@@ -116,7 +116,7 @@ pub struct RunSite {
 pub struct RunStep {
     /// The step's name (`calibrate`, `depth`…).
     pub name: String,
-    /// `ran`, `cached`, `not_run` or `running` (the report step itself).
+    /// `ran`, `cached`, `not_run`, `failed` or `running` (the report step itself).
     pub status: String,
     /// Wall time, seconds.
     pub seconds: Option<f64>,

@@ -110,6 +110,7 @@ fn status(status: &str) -> Html {
         "ran" => "ran",
         "cached" => "cached",
         "not_run" => "not-run",
+        "failed" => "failed",
         _ => "",
     };
     Html::text(status).wrap("span", class)
