@@ -275,7 +275,8 @@ fn issue8_a_failed_step_keeps_what_finished_and_the_run_resumes() {
             "calibrate:ran",
             "mesh:ran",
             "depth:ran",
-            "lambertian:not_run"
+            // Issue 15, point 9: recorded as failed, not as a step that never ran.
+            "lambertian:failed"
         ]
     );
     assert!(!run.join("lambertian").exists(), "no partial output");

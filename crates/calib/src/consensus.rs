@@ -107,13 +107,7 @@ pub fn rigid_consensus(
             .collect()
     };
     let first = within(&squared_residuals(&r, &t));
-    let (s_in, d_in): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = src
-        .iter()
-        .zip(dst)
-        .zip(&first)
-        .filter(|(_, &keep)| keep)
-        .map(|((s, d), _)| (*s, *d))
-        .unzip();
+    let (s_in, d_in) = kept_pairs(src, dst, &first);
     let (rotation, translation) = rigid_fit(&s_in, &d_in)
         .filter(|(_, _, sv)| sv[1] > 1e-6 * sv[0])
         .map_or((r, t), |(r, t, _)| (r, t));
@@ -124,6 +118,20 @@ pub fn rigid_consensus(
         inliers,
         sigma,
     })
+}
+
+/// The pairs of `a` and `b` whose `keep` is true.
+pub(crate) fn kept_pairs(
+    a: &[Vector3<f64>],
+    b: &[Vector3<f64>],
+    keep: &[bool],
+) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    a.iter()
+        .zip(b)
+        .zip(keep)
+        .filter(|(_, &k)| k)
+        .map(|((a, b), _)| (*a, *b))
+        .unzip()
 }
 
 /// Every 3-subset of `0..n` in lexicographic order when there are at most [`MAX_SUBSETS`] of

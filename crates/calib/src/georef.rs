@@ -54,7 +54,7 @@ use serde_json::json;
 use sitecast_camera::{CameraFile, GeoPose, Pose};
 use sitecast_geo::{Crs, Transformer};
 
-use crate::consensus::rigid_consensus;
+use crate::consensus::{kept_pairs, rigid_consensus};
 use crate::error::CalibError;
 use crate::intrinsics::IntrinsicsResult;
 use crate::lm::{self, BlockProblem, Evaluation, Settings};
@@ -991,13 +991,7 @@ fn robust_start(
         }
         None => (vec![true; world.len()], true),
     };
-    let (w, c): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = world
-        .iter()
-        .zip(camera)
-        .zip(&antenna_inliers)
-        .filter(|(_, &keep)| keep)
-        .map(|((w, c), _)| (*w, *c))
-        .unzip();
+    let (w, c) = kept_pairs(world, camera, &antenna_inliers);
     if w.len() < 3 {
         return Err(invalid(
             "views",
