@@ -64,6 +64,16 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(cli.verbose, cli.quiet);
+    // Ctrl-C or SIGTERM: the staging files of results not yet in place are removed, so that an
+    // interrupted command leaves nothing behind; 130 is the shell's status for SIGINT. (The
+    // handler runs on its own thread, not in signal context.)
+    let handler = ctrlc::set_handler(|| {
+        sitecast_output::staging::remove_active();
+        std::process::exit(130);
+    });
+    if let Err(e) = handler {
+        tracing::warn!("no Ctrl-C handler ({e}): an interrupted command may leave staging files");
+    }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {

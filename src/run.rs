@@ -135,6 +135,22 @@ pub fn run_steps(
     let selected = select(&plan, selection)?;
     check_upstream(&plan, &selected)?;
     let mut log = RunLog::open(&layout.root.join("run.log"))?;
+    // A step killed outright (not by Ctrl-C, which cleans up) left its staging folder: the
+    // run folder and its step folders are swept of those whose process has ended.
+    let swept = sitecast_output::staging::sweep_stale(&layout.root, STAGING_DEPTH);
+    for path in &swept {
+        log.line(&format!(
+            "removed a stale staging entry: {}",
+            path.display()
+        ))?;
+    }
+    if !swept.is_empty() {
+        tracing::info!(
+            "removed {} stale staging entr{} of an interrupted run (listed in run.log)",
+            swept.len(),
+            if swept.len() == 1 { "y" } else { "ies" }
+        );
+    }
     let mut record = RunRecord {
         command: crate::invocation(),
         config: config.path.clone(),
@@ -263,6 +279,10 @@ pub fn run_steps(
 fn now() -> String {
     chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Secs, true)
 }
+
+/// How deep below the run folder staging entries are looked for: the step folders
+/// (`depth/`) and theirs (`visibility/evaluation/`).
+const STAGING_DEPTH: usize = 2;
 
 /// Warnings of one step listed on the console; the rest are counted (all are in run.log).
 const MAX_LISTED_WARNINGS: usize = 10;

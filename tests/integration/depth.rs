@@ -419,3 +419,77 @@ fn issue15_sizes_beyond_the_memory_budget_are_refused_before_allocating() {
     );
     assert_success(&out);
 }
+
+/// Issue 15, point 8: Ctrl-C left `depth/.sitecast-tmp-*` with full TIFFs. Interrupted while it
+/// writes its maps, `depth` removes its staging folder and exits with 130; a staging folder left
+/// by a process that was killed outright is swept by the next `sitecast run`.
+#[test]
+fn issue15_an_interrupted_depth_leaves_no_staging_folder() {
+    use std::process::{Command, Stdio};
+    let dir = tempfile::tempdir().unwrap();
+    let scene = mesh_site(dir.path(), &site("camera.json"));
+    let staging = |out: &std::path::Path| -> Vec<String> {
+        std::fs::read_dir(out)
+            .map(|entries| {
+                entries
+                    .flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| n.starts_with(".sitecast-tmp-"))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    // The maps are written for a few hundred milliseconds: interrupt as soon as the staging
+    // folder appears. A run that ends before it is seen is tried again.
+    let mut interrupted = false;
+    for attempt in 0..10 {
+        let out_dir = dir.path().join(format!("depth-{attempt}"));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sitecast"))
+            .args(["depth", "--camera"])
+            .arg(site("camera.json"))
+            .arg("--scene")
+            .arg(&scene)
+            .arg("--out")
+            .arg(&out_dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let status = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break status;
+            }
+            if !staging(&out_dir).is_empty() {
+                let pid = child.id().to_string();
+                Command::new("kill").args(["-INT", &pid]).status().unwrap();
+                break child.wait().unwrap();
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        };
+        if status.code() == Some(130) {
+            assert!(staging(&out_dir).is_empty(), "{:?}", staging(&out_dir));
+            interrupted = true;
+            break;
+        }
+        assert!(status.success(), "{status}");
+    }
+    assert!(interrupted, "never caught depth while it wrote its maps");
+
+    // A staging folder of a process that no longer exists, in a run folder's depth step.
+    let run = dir.path().join("run");
+    let stale = run.join("depth").join(".sitecast-tmp-99999999-x1y2");
+    std::fs::create_dir_all(&stale).unwrap();
+    std::fs::write(stale.join("depth.tif"), b"half a raster").unwrap();
+    let out = sitecast!(
+        "run",
+        site("site.toml"),
+        "--out",
+        &run,
+        "--steps",
+        "calibrate"
+    );
+    assert_success(&out);
+    assert!(!stale.exists());
+    let log = std::fs::read_to_string(run.join("run.log")).unwrap();
+    assert!(log.contains("removed a stale staging entry"), "{log}");
+}

@@ -12,6 +12,9 @@
 //!   maps): every file is written into a staging folder first, and they are moved into place
 //!   only when all are complete, so a failure leaves the previous set as it was.
 //!
+//! Staging names carry the process id (`.sitecast-tmp-<pid>-…`, [`staging`]): an interrupted
+//! command removes its own, and a later run sweeps those of processes that no longer exist.
+//!
 //! ```
 //! let dir = tempfile::tempdir().unwrap();
 //! let path = dir.path().join("camera.json");
@@ -28,6 +31,7 @@
 //! ```
 
 mod set;
+pub mod staging;
 
 use std::fs;
 use std::io::{self, Write};
@@ -40,7 +44,10 @@ pub use set::OutputSet;
 /// temporary file.
 pub fn write_bytes(path: &Path, contents: &[u8]) -> io::Result<()> {
     let dir = destination_dir(path)?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    let mut tmp = tempfile::Builder::new()
+        .prefix(&staging::own_prefix())
+        .tempfile_in(dir)?;
+    let _registered = staging::Registered::new(tmp.path());
     tmp.write_all(contents)?;
     tmp.as_file().sync_all()?;
     #[cfg(unix)]
@@ -90,9 +97,10 @@ pub fn write_via_path<E>(
     })?;
     let dir = destination_dir(path).map_err(ViaPathError::Io)?;
     let tmp_dir = tempfile::Builder::new()
-        .prefix(".sitecast-tmp-")
+        .prefix(&staging::own_prefix())
         .tempdir_in(dir)
         .map_err(ViaPathError::Io)?;
+    let _registered = staging::Registered::new(tmp_dir.path());
     let tmp_path = tmp_dir.path().join(file_name);
     write(&tmp_path).map_err(ViaPathError::Writer)?;
     fs::rename(&tmp_path, path).map_err(ViaPathError::Io)?;

@@ -46,6 +46,8 @@ pub struct OutputSet {
     dir: PathBuf,
     /// `None` once committed or abandoned.
     staging: Option<tempfile::TempDir>,
+    /// The staging folder, registered for removal on Ctrl-C.
+    registered: Option<crate::staging::Registered>,
     names: Vec<String>,
     /// Folders `new` created, innermost first.
     created: Vec<PathBuf>,
@@ -71,6 +73,7 @@ impl OutputSet {
         let mut set = OutputSet {
             dir: dir.to_path_buf(),
             staging: None,
+            registered: None,
             names: Vec::new(),
             created,
         };
@@ -81,7 +84,7 @@ impl OutputSet {
             ));
         }
         let staging = tempfile::Builder::new()
-            .prefix(".sitecast-tmp-")
+            .prefix(&crate::staging::own_prefix())
             .tempdir_in(dir)
             .map_err(|e| {
                 with_context(
@@ -94,6 +97,7 @@ impl OutputSet {
             fs::create_dir(&p)
                 .map_err(|e| with_context(e, format!("cannot create '{}'", p.display())))?;
         }
+        set.registered = Some(crate::staging::Registered::new(staging.path()));
         set.staging = Some(staging);
         Ok(set)
     }
