@@ -49,7 +49,9 @@
 
 use std::collections::HashSet;
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Matrix6, Point2, Point3, Rotation3, Vector3};
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix3x6, Matrix6, Point2, Point3, Rotation3, Vector3,
+};
 use serde_json::json;
 use sitecast_camera::{CameraFile, GeoPose, Pose};
 use sitecast_geo::{Crs, Transformer};
@@ -383,6 +385,24 @@ impl Adjustment {
             .map(|&r| (r.abs() < UNPROJECTABLE_RESIDUAL).then_some(r * self.sigma_px))
             .collect()
     }
+
+    /// The whitened residual of an antenna measured at `measured` (local frame) on the target
+    /// at pose (`rb`, `tb`) — (target pose · antenna offset − measured) / σ_GPS — and its
+    /// Jacobian in the target's left perturbation [δω, δt].
+    fn antenna_rows(
+        &self,
+        rb: &Rotation3<f64>,
+        tb: &Vector3<f64>,
+        measured: &Vector3<f64>,
+    ) -> (Vector3<f64>, Matrix3x6<f64>) {
+        let ro = rb * self.antenna_offset.coords;
+        let mut j = Matrix3x6::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(-cross_matrix(&ro) / self.sigma_gps));
+        j.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(Matrix3::identity() / self.sigma_gps));
+        ((ro + tb - measured) / self.sigma_gps, j)
+    }
 }
 
 impl BlockProblem for Adjustment {
@@ -443,16 +463,9 @@ impl BlockProblem for Adjustment {
             }
         }
         if let Some(measured) = view.antenna {
-            let ro = rb * self.antenna_offset.coords;
-            let r = (ro + tb - measured) / self.sigma_gps;
-            let d_rot = -cross_matrix(&ro) / self.sigma_gps;
-            for k in 0..3 {
-                residuals[corner_rows + k] = r[k];
-                for c in 0..3 {
-                    jb[(corner_rows + k, c)] = d_rot[(k, c)];
-                }
-                jb[(corner_rows + k, 3 + k)] = 1.0 / self.sigma_gps;
-            }
+            let (r, j) = self.antenna_rows(&rb, &tb, &measured);
+            residuals.rows_mut(corner_rows, 3).copy_from(&r);
+            jb.view_mut((corner_rows, 0), (3, 6)).copy_from(&j);
         }
         Evaluation {
             residuals,
@@ -1062,8 +1075,15 @@ fn flag_outliers(
         .map(|(i, a)| {
             let measured = (*a)?;
             let block = &solution.blocks[i];
-            let (with, pose) = fit_view_pose(problem, &solution.global, i, block, Some(measured))?;
-            let (without, _) = fit_view_pose(problem, &solution.global, i, &pose, None)?;
+            let (with, pose) = fit_view_pose(
+                problem,
+                &solution.global,
+                i,
+                block,
+                Some(measured),
+                settings,
+            )?;
+            let (without, _) = fit_view_pose(problem, &solution.global, i, &pose, None, settings)?;
             Some((with - without).max(0.0))
         })
         .collect();
@@ -1150,79 +1170,88 @@ fn adjusted_likelihood_ratio(
     (2.0 * (with - without)).max(0.0)
 }
 
+/// View `i`'s target pose alone, the camera and intrinsics held: its corners' residuals and,
+/// when given, those of its antenna at `antenna` (local frame) — a one-block problem for
+/// [`lm::minimise`].
+struct ViewPose<'a> {
+    adjustment: &'a Adjustment,
+    global: &'a DVector<f64>,
+    view: usize,
+    antenna: Option<Vector3<f64>>,
+}
+
+impl BlockProblem for ViewPose<'_> {
+    fn global_dim(&self) -> usize {
+        0
+    }
+    fn block_count(&self) -> usize {
+        1
+    }
+    fn block_dim(&self) -> usize {
+        6
+    }
+
+    fn evaluate_block(&self, _: &DVector<f64>, _: usize, block: &DVector<f64>) -> Evaluation {
+        let a = self.adjustment;
+        let e = a.evaluate_block(self.global, self.view, block);
+        let corner_rows = 2 * a.views[self.view].corners.len();
+        let rows = corner_rows + if self.antenna.is_some() { 3 } else { 0 };
+        let mut residuals = DVector::zeros(rows);
+        let mut jb = DMatrix::zeros(rows, 6);
+        residuals
+            .rows_mut(0, corner_rows)
+            .copy_from(&e.residuals.rows(0, corner_rows));
+        jb.rows_mut(0, corner_rows)
+            .copy_from(&e.jacobian_block.rows(0, corner_rows));
+        if let Some(measured) = self.antenna {
+            let (rb, tb) = pose_from_vector(block.as_slice());
+            let (r, j) = a.antenna_rows(&rb, &tb, &measured);
+            residuals.rows_mut(corner_rows, 3).copy_from(&r);
+            jb.view_mut((corner_rows, 0), (3, 6)).copy_from(&j);
+        }
+        Evaluation {
+            residuals,
+            jacobian_global: DMatrix::zeros(rows, 0),
+            jacobian_block: jb,
+        }
+    }
+
+    fn update_block(&self, block: &DVector<f64>, delta: &DVector<f64>) -> DVector<f64> {
+        self.adjustment.update_block(block, delta)
+    }
+}
+
 /// View `i`'s target pose fitted to its corners — and to its antenna at `antenna` (local frame)
-/// when given — the camera and intrinsics held at `global`, by Levenberg–Marquardt from
-/// `block`: the least sum of squared whitened residuals and the pose reaching it; `None` when
-/// the corners cannot be projected from the start.
+/// when given — the camera and intrinsics held at `global`, from `block`: the least sum of
+/// squared whitened residuals and the pose reaching it; `None` when the corners cannot be
+/// projected from the start.
 fn fit_view_pose(
     problem: &Adjustment,
     global: &DVector<f64>,
     i: usize,
     block: &DVector<f64>,
     antenna: Option<Vector3<f64>>,
+    settings: &Settings,
 ) -> Option<(f64, DVector<f64>)> {
+    let start = problem.evaluate_block(global, i, block);
     let corner_rows = 2 * problem.views[i].corners.len();
-    let rows = corner_rows + if antenna.is_some() { 3 } else { 0 };
-    let evaluate = |b: &DVector<f64>| -> (DVector<f64>, DMatrix<f64>) {
-        let e = problem.evaluate_block(global, i, b);
-        let mut r = DVector::zeros(rows);
-        let mut j = DMatrix::zeros(rows, 6);
-        r.rows_mut(0, corner_rows)
-            .copy_from(&e.residuals.rows(0, corner_rows));
-        j.rows_mut(0, corner_rows)
-            .copy_from(&e.jacobian_block.rows(0, corner_rows));
-        if let Some(measured) = antenna {
-            let (rb, tb) = pose_from_vector(b.as_slice());
-            let ro = rb * problem.antenna_offset.coords;
-            let s = problem.sigma_gps;
-            r.rows_mut(corner_rows, 3)
-                .copy_from(&((ro + tb - measured) / s));
-            j.view_mut((corner_rows, 0), (3, 3))
-                .copy_from(&(-cross_matrix(&ro) / s));
-            j.view_mut((corner_rows, 3), (3, 3))
-                .copy_from(&(Matrix3::identity() / s));
-        }
-        (r, j)
-    };
-    let mut b = block.clone();
-    let (mut r, mut j) = evaluate(&b);
-    if r.rows(0, corner_rows)
+    if start
+        .residuals
+        .rows(0, corner_rows)
         .iter()
         .any(|x| x.abs() >= UNPROJECTABLE_RESIDUAL)
     {
         return None;
     }
-    let mut cost = r.norm_squared();
-    let mut damping = 1e-3;
-    for _ in 0..100 {
-        let h = j.transpose() * &j;
-        let gradient = j.transpose() * &r;
-        let mut damped = h.clone();
-        for k in 0..6 {
-            damped[(k, k)] += damping * h[(k, k)].max(1e-12);
-        }
-        let Some(step) = damped.cholesky().map(|l| l.solve(&gradient)) else {
-            damping *= 10.0;
-            continue;
-        };
-        let trial = problem.update_block(&b, &(-&step));
-        let (tr, tj) = evaluate(&trial);
-        let trial_cost = tr.norm_squared();
-        if trial_cost < cost {
-            let decrease = cost - trial_cost;
-            (b, r, j, cost) = (trial, tr, tj, trial_cost);
-            damping = (damping / 10.0).max(1e-12);
-            if decrease <= 1e-12 * cost.max(1.0) {
-                break;
-            }
-        } else {
-            damping *= 10.0;
-            if damping > 1e12 {
-                break;
-            }
-        }
-    }
-    Some((cost, b))
+    let view = ViewPose {
+        adjustment: problem,
+        global,
+        view: i,
+        antenna,
+    };
+    let solution = lm::minimise(&view, DVector::zeros(0), vec![block.clone()], settings);
+    let pose = solution.blocks.into_iter().next()?;
+    Some((2.0 * solution.cost, pose))
 }
 
 #[cfg(test)]
