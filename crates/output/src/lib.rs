@@ -44,10 +44,7 @@ pub use set::OutputSet;
 /// temporary file.
 pub fn write_bytes(path: &Path, contents: &[u8]) -> io::Result<()> {
     let dir = destination_dir(path)?;
-    let mut tmp = tempfile::Builder::new()
-        .prefix(&staging::own_prefix())
-        .tempfile_in(dir)?;
-    let _registered = staging::Registered::new(tmp.path());
+    let (mut tmp, _registered) = staging::file_in(dir)?;
     tmp.write_all(contents)?;
     tmp.as_file().sync_all()?;
     #[cfg(unix)]
@@ -96,11 +93,7 @@ pub fn write_via_path<E>(
         ))
     })?;
     let dir = destination_dir(path).map_err(ViaPathError::Io)?;
-    let tmp_dir = tempfile::Builder::new()
-        .prefix(&staging::own_prefix())
-        .tempdir_in(dir)
-        .map_err(ViaPathError::Io)?;
-    let _registered = staging::Registered::new(tmp_dir.path());
+    let (tmp_dir, _registered) = staging::folder_in(dir).map_err(ViaPathError::Io)?;
     let tmp_path = tmp_dir.path().join(file_name);
     write(&tmp_path).map_err(ViaPathError::Writer)?;
     fs::rename(&tmp_path, path).map_err(ViaPathError::Io)?;

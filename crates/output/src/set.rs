@@ -83,21 +83,18 @@ impl OutputSet {
                 format!("'{}' exists and is not a folder", dir.display()),
             ));
         }
-        let staging = tempfile::Builder::new()
-            .prefix(&crate::staging::own_prefix())
-            .tempdir_in(dir)
-            .map_err(|e| {
-                with_context(
-                    e,
-                    format!("cannot create a staging folder in '{}'", dir.display()),
-                )
-            })?;
+        let (staging, registered) = crate::staging::folder_in(dir).map_err(|e| {
+            with_context(
+                e,
+                format!("cannot create a staging folder in '{}'", dir.display()),
+            )
+        })?;
         for sub in [NEW, OLD] {
             let p = staging.path().join(sub);
             fs::create_dir(&p)
                 .map_err(|e| with_context(e, format!("cannot create '{}'", p.display())))?;
         }
-        set.registered = Some(crate::staging::Registered::new(staging.path()));
+        set.registered = Some(registered);
         set.staging = Some(staging);
         Ok(set)
     }

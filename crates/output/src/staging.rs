@@ -7,6 +7,7 @@
 //! [`sweep_stale`] removes at the next run: a name whose process is gone is stale.
 
 use std::fs;
+use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::{Duration, SystemTime};
@@ -21,8 +22,26 @@ const UNOWNED_AGE: Duration = Duration::from_secs(3600);
 static ACTIVE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
 /// The prefix of this process's staging names: `.sitecast-tmp-<pid>-`.
-pub(crate) fn own_prefix() -> String {
+fn own_prefix() -> String {
     format!("{PREFIX}{}-", std::process::id())
+}
+
+/// A staging folder in `dir`, registered while the guard lives.
+pub(crate) fn folder_in(dir: &Path) -> io::Result<(tempfile::TempDir, Registered)> {
+    let folder = tempfile::Builder::new()
+        .prefix(&own_prefix())
+        .tempdir_in(dir)?;
+    let registered = Registered::new(folder.path());
+    Ok((folder, registered))
+}
+
+/// A staging file in `dir`, registered while the guard lives.
+pub(crate) fn file_in(dir: &Path) -> io::Result<(tempfile::NamedTempFile, Registered)> {
+    let file = tempfile::Builder::new()
+        .prefix(&own_prefix())
+        .tempfile_in(dir)?;
+    let registered = Registered::new(file.path());
+    Ok((file, registered))
 }
 
 /// A staging path registered for [`remove_active`] while this lives.
