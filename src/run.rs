@@ -413,15 +413,20 @@ impl RunLog {
     }
 
     /// The last `error: …` line a step wrote after `start`.
+    /// What the log holds from byte `start` on.
+    fn text_since(&mut self, start: u64) -> Option<String> {
+        self.file.seek(SeekFrom::Start(start)).ok()?;
+        let mut text = String::new();
+        (&self.file).read_to_string(&mut text).ok()?;
+        Some(text)
+    }
+
     /// The warnings written since `start`: the commands' own `warning: …` lines and the log's
     /// `WARN …` records.
     fn warnings_since(&mut self, start: u64) -> Vec<String> {
-        let mut text = String::new();
-        if self.file.seek(SeekFrom::Start(start)).is_err()
-            || (&self.file).read_to_string(&mut text).is_err()
-        {
+        let Some(text) = self.text_since(start) else {
             return Vec::new();
-        }
+        };
         text.lines()
             .filter_map(|line| {
                 line.strip_prefix("warning: ")
@@ -432,10 +437,8 @@ impl RunLog {
     }
 
     fn last_error_since(&mut self, start: u64) -> Option<String> {
-        self.file.seek(SeekFrom::Start(start)).ok()?;
-        let mut text = String::new();
-        (&self.file).read_to_string(&mut text).ok()?;
-        text.lines()
+        self.text_since(start)?
+            .lines()
             .rev()
             .find_map(|line| line.strip_prefix("error: "))
             .map(str::to_string)

@@ -369,11 +369,12 @@ impl Config {
             }
         }
         if let Some(v) = &s.depth.samples {
-            if !(1..=8).contains(v.get_ref()) {
+            let max = sitecast_depth::render::MAX_SAMPLES;
+            if !(1..=max).contains(v.get_ref()) {
                 return Err(self.key_error(
                     &v.span(),
                     "[depth] samples",
-                    format!("{} must be 1 to 8", v.get_ref()),
+                    format!("{} must be 1 to {max}", v.get_ref()),
                 ));
             }
         }
