@@ -37,7 +37,7 @@ pub const INLIER_SIGMAS: f64 = 4.0;
 const MAX_SUBSETS: usize = 5000;
 
 /// Median of χ²₃: r² / σ² of a 3-D residual with σ per axis.
-const CHI2_3_MEDIAN: f64 = 2.365_974;
+pub(crate) const CHI2_3_MEDIAN: f64 = 2.365_974;
 
 /// A rigid motion `dst ≈ R src + t` with the pairs it explains.
 #[derive(Debug, Clone, PartialEq)]

@@ -56,7 +56,7 @@ use serde_json::json;
 use sitecast_camera::{CameraFile, GeoPose, Pose};
 use sitecast_geo::{Crs, Transformer};
 
-use crate::consensus::{kept_pairs, rigid_consensus};
+use crate::consensus::{kept_pairs, rigid_consensus, CHI2_3_MEDIAN};
 use crate::error::CalibError;
 use crate::intrinsics::IntrinsicsResult;
 use crate::lm::{self, BlockProblem, Evaluation, Settings};
@@ -81,8 +81,6 @@ const MIN_PIXEL_SIGMA_PX: f64 = 1e-3;
 const UNPROJECTABLE_RESIDUAL: f64 = 1e3;
 /// Rounds of outlier exclusion and re-solving.
 const MAX_REJECTION_ROUNDS: usize = 5;
-/// Median of χ²₃.
-const CHI2_3_MEDIAN: f64 = 2.365_974;
 /// A view-by-view outlier statistic beyond this many times its limit is a blunder whatever the
 /// camera and intrinsics do; below, the whole adjustment is solved again to decide.
 const CLEAR_CUT: f64 = 100.0;

@@ -30,7 +30,7 @@ table.facts th { background: var(--band); font-weight: 600; white-space: nowrap;
 td.num, th.num { text-align: right; font-variant-numeric: tabular-nums; }
 code { font-family: "DejaVu Sans Mono", Menlo, Consolas, monospace; font-size: 0.85em; overflow-wrap: anywhere; }
 .missing { color: var(--warn); background: #fff6e8; border-left: 4px solid #e0a040; padding: 0.35rem 0.7rem; }
-span.ran { color: #216e39; } span.cached { color: var(--accent); } span.not-run { color: var(--muted); }
+span.ran { color: #216e39; } span.cached { color: var(--accent); } span.not-run { color: var(--muted); } span.failed { color: #b31d28; }
 .row { display: flex; flex-wrap: wrap; gap: 1rem; align-items: flex-start; }
 .row > div { flex: 1 1 420px; min-width: 0; max-width: calc(50% - 0.5rem); }
 @media (max-width: 900px) { .row > div { max-width: none; } }
