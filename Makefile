@@ -129,7 +129,7 @@ table1: deps
 	    $$extra --out $(TABLE1_DIR)/$$run.json -q > /dev/null; \
 	  $(SITECAST) visibility estimate --model $(TABLE1_DIR)/$$run.json --images $$S/images \
 	    --index $$S/index.csv --out $(TABLE1_DIR)/$$run.csv -q > /dev/null; \
-	  $(SITECAST) visibility evaluate $(TABLE1_DIR)/$$run.csv --index $$S/index.csv --images $$S/images \
+	  $(SITECAST) visibility evaluate $(TABLE1_DIR)/$$run.csv --index $$S/index.csv \
 	    --model $(TABLE1_DIR)/$$run.json --label "$$mode $$model" --out $(TABLE1_DIR)/$$run-eval \
 	    | if [ "$$run" = labelled-fitted ]; then sed -n 1,3p; else sed -n 3p; fi; \
 	done; done; \

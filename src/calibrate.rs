@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use clap::{Args, Subcommand};
 use serde_json::{json, Value};
 use sitecast_calib::detect::{detect_in_files, GpsTable};
+use sitecast_calib::error::CalibError;
 use sitecast_calib::georef::{georeference, GeorefOptions, GeorefResult, HeightReference};
 use sitecast_calib::intrinsics::{calibrate_intrinsics, IntrinsicsOptions, IntrinsicsResult};
 use sitecast_calib::pnp::{read_gcp_csv, resect, PnpOptions};
@@ -17,7 +18,7 @@ use sitecast_calib::views::{Target, ViewsFile, MIN_VIEWS};
 use sitecast_camera::{CameraFile, Pose};
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, warning, Ui};
 
 #[derive(Subcommand)]
 pub enum CalibrateCommand {
@@ -98,7 +99,7 @@ pub enum CalibrateCommand {
         #[arg(long, allow_hyphen_values = true)]
         geoid_offset: Option<f64>,
         /// A GCP farther than this from the consensus pose is an outlier, pixels.
-        #[arg(long, default_value_t = 4.0)]
+        #[arg(long, default_value_t = 4.0, value_parser = crate::values::positive::<f64>(crate::values::PIXELS))]
         ransac_threshold: f64,
         /// Output camera.json.
         #[arg(long)]
@@ -122,7 +123,7 @@ pub enum CalibrateCommand {
         #[arg(long, value_parser = parse_inner_corners)]
         inner_corners: [usize; 2],
         /// Side of a square, metres.
-        #[arg(long)]
+        #[arg(long, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
         square_size: f64,
         /// GPS antenna position in the target frame, metres: X,Y,Z.
         #[arg(long, value_parser = parse_triple, allow_hyphen_values = true)]
@@ -134,7 +135,7 @@ pub enum CalibrateCommand {
         #[arg(long)]
         gps_crs: Option<String>,
         /// Standard deviation of each GPS coordinate, metres.
-        #[arg(long)]
+        #[arg(long, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
         gps_sigma: Option<f64>,
         /// Output views.json.
         #[arg(long)]
@@ -186,7 +187,7 @@ pub struct PoseArgs {
     #[arg(long, allow_hyphen_values = true)]
     geoid_offset: Option<f64>,
     /// Standard deviation of each GPS coordinate, metres (overrides views.json).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     gps_sigma: Option<f64>,
     /// Keep the intrinsics fixed instead of adjusting them jointly with the poses.
     #[arg(long)]
@@ -196,16 +197,15 @@ pub struct PoseArgs {
     keep_gps_outliers: bool,
 }
 
+/// A calibration error of the observations in the views file `path`, naming the file (the
+/// calibration itself only knows the views' ids).
+fn in_views(path: &Path) -> impl Fn(CalibError) -> Failure + '_ {
+    move |e| Failure::usage(format!("views '{}': {e}", path.display()))
+}
+
 impl PoseArgs {
     fn options(&self) -> Result<GeorefOptions, Failure> {
         let height = geoid_height(self.geoid_offset)?;
-        if let Some(s) = self.gps_sigma {
-            if !(s.is_finite() && s > 0.0) {
-                return Err(Failure::usage(format!(
-                    "--gps-sigma {s}: must be a positive number of metres"
-                )));
-            }
-        }
         Ok(GeorefOptions {
             height,
             gps_sigma_m: self.gps_sigma,
@@ -237,8 +237,8 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
         } => {
             let observations = ViewsFile::read(&views).map_err(Failure::bad_input)?;
             let bar = ui.step("calibrating intrinsics");
-            let intrinsics = calibrate_intrinsics(&observations, &model.options())
-                .map_err(Failure::bad_input)?;
+            let intrinsics =
+                calibrate_intrinsics(&observations, &model.options()).map_err(in_views(&views))?;
             bar.finish_and_clear();
             print_intrinsics(&intrinsics);
             let inputs = [views.display().to_string()];
@@ -298,10 +298,10 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
                 ..IntrinsicsOptions::default()
             };
             let intrinsics =
-                calibrate_intrinsics(&observations, &fixed).map_err(Failure::bad_input)?;
+                calibrate_intrinsics(&observations, &fixed).map_err(in_views(&views))?;
             bar.set_message("adjusting the georeferenced pose");
             let georef =
-                georeference(&observations, &intrinsics, &options).map_err(Failure::bad_input)?;
+                georeference(&observations, &intrinsics, &options).map_err(in_views(&views))?;
             bar.finish_and_clear();
             print_georef(&georef);
             let inputs = [views.display().to_string(), camera.display().to_string()];
@@ -335,11 +335,11 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
             let observations = ViewsFile::read(&views).map_err(Failure::bad_input)?;
             let options = pose.options()?;
             let bar = ui.step("calibrating intrinsics");
-            let intrinsics = calibrate_intrinsics(&observations, &model.options())
-                .map_err(Failure::bad_input)?;
+            let intrinsics =
+                calibrate_intrinsics(&observations, &model.options()).map_err(in_views(&views))?;
             bar.set_message("adjusting the georeferenced pose");
             let georef =
-                georeference(&observations, &intrinsics, &options).map_err(Failure::bad_input)?;
+                georeference(&observations, &intrinsics, &options).map_err(in_views(&views))?;
             bar.finish_and_clear();
             print_intrinsics(&intrinsics);
             print_georef(&georef);
@@ -372,11 +372,6 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
             out,
             report,
         } => {
-            if !(ransac_threshold.is_finite() && ransac_threshold > 0.0) {
-                return Err(Failure::usage(format!(
-                    "--ransac-threshold {ransac_threshold}: must be a positive number of pixels"
-                )));
-            }
             let height = geoid_height(geoid_offset)?;
             let start = CameraFile::read(&camera).map_err(Failure::bad_input)?;
             let points = read_gcp_csv(&gcps, gps_crs.as_deref(), &crs, height)
@@ -394,7 +389,7 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
                 .expect("resection yields a pose");
             let c = pose.pose.centre();
             let [yaw, pitch, roll] = pose.pose.yaw_pitch_roll_deg();
-            println!(
+            summary!(
                 "resection from {} GCPs ({} inliers): RMS {:.3} px ({crs})",
                 points.len(),
                 result.inliers.iter().filter(|&&i| i).count(),
@@ -405,7 +400,7 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
                 points.iter().zip(&result.inliers).zip(&result.residuals_px)
             {
                 if !inlier {
-                    println!("  outlier GCP {}: {residual:.2} px", gcp.id);
+                    summary!("  outlier GCP {}: {residual:.2} px", gcp.id);
                 }
             }
             let residuals: Vec<Value> = points
@@ -445,7 +440,7 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
                 write_pnp_report(dir, &record, &bars)?;
             }
             camera_out.write_json(&out).map_err(Failure::failed)?;
-            println!("wrote {}", out.display());
+            summary!("wrote {}", out.display());
             Ok(())
         }
         CalibrateCommand::Detect {
@@ -474,10 +469,10 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
             let detected = detect_in_files(&images, &target, gps_table.as_ref(), true);
             bar.finish_and_clear();
             for failure in &detected.failures {
-                eprintln!("warning: {}: {}", failure.image.display(), failure.reason);
+                warning!("{}: {}", failure.image.display(), failure.reason);
             }
             let found = detected.views.len();
-            println!(
+            summary!(
                 "target found in {found} of {} images ({} failed)",
                 images.len(),
                 detected.failures.len()
@@ -511,7 +506,7 @@ pub fn run(command: CalibrateCommand, ui: &Ui) -> Result<(), Failure> {
             file.validate(&out.display().to_string())
                 .map_err(Failure::bad_input)?;
             file.write(&out).map_err(Failure::failed)?;
-            println!("wrote {}", out.display());
+            summary!("wrote {}", out.display());
             Ok(())
         }
     }
@@ -553,11 +548,11 @@ fn write_outputs(
         let files =
             write_report(dir, record, views, intrinsics, georef).map_err(Failure::failed)?;
         for f in files {
-            println!("wrote {}", f.display());
+            summary!("wrote {}", f.display());
         }
     }
     camera.write_json(out).map_err(Failure::failed)?;
-    println!("wrote {}", out.display());
+    summary!("wrote {}", out.display());
     Ok(())
 }
 
@@ -580,7 +575,7 @@ fn write_pnp_report(
         sitecast_plot::Size::new(1000, 500),
     )
     .map_err(Failure::failed)?;
-    println!("wrote {}\nwrote {}", json_path.display(), png.display());
+    summary!("wrote {}\nwrote {}", json_path.display(), png.display());
     Ok(())
 }
 
@@ -588,7 +583,7 @@ fn print_intrinsics(r: &IntrinsicsResult) {
     let m = &r.model;
     let s = &r.std_dev;
     let d = m.distortion();
-    println!(
+    summary!(
         "intrinsics: RMS {:.4} px over {} corners of {} views ({} views, {} corners rejected)",
         r.rms_px,
         r.residuals.len(),
@@ -596,7 +591,7 @@ fn print_intrinsics(r: &IntrinsicsResult) {
         r.per_view.iter().filter(|v| v.rejected.is_some()).count(),
         r.rejected_corners.len()
     );
-    println!(
+    summary!(
         "  fx {:.3} ± {:.3}  fy {:.3} ± {:.3}  cx {:.3} ± {:.3}  cy {:.3} ± {:.3} px",
         m.fx(),
         s.fx,
@@ -607,19 +602,19 @@ fn print_intrinsics(r: &IntrinsicsResult) {
         m.cy(),
         s.cy
     );
-    println!(
+    summary!(
         "  k1 {:.6} ± {:.6}  k2 {:.6} ± {:.6}  p1 {:.6} ± {:.6}  p2 {:.6} ± {:.6}  k3 {:.6} ± {:.6}",
         d.k1, s.k1, d.k2, s.k2, d.p1, s.p1, d.p2, s.p2, d.k3, s.k3
     );
     for v in r.per_view.iter().filter(|v| v.rejected.is_some()) {
-        println!(
+        summary!(
             "  rejected view {}: {}",
             v.id,
             v.rejected.as_deref().unwrap_or_default()
         );
     }
     for w in &r.warnings {
-        eprintln!("warning: {w}");
+        warning!("{w}");
     }
 }
 
@@ -629,18 +624,20 @@ fn print_pose(pose: &Pose, position_std_m: [f64; 3], ypr_std_deg: [f64; 3]) {
     let [yaw, pitch, roll] = pose.yaw_pitch_roll_deg();
     let [sx, sy, sz] = position_std_m;
     let [syaw, spitch, sroll] = ypr_std_deg;
-    println!(
+    summary!(
         "  position     x {:.3} ± {sx:.3}  y {:.3} ± {sy:.3}  z {:.3} ± {sz:.3} m",
-        c.x, c.y, c.z
+        c.x,
+        c.y,
+        c.z
     );
-    println!(
+    summary!(
         "  orientation  yaw {yaw:.4} ± {syaw:.4}°  pitch {pitch:.4} ± {spitch:.4}°  roll {roll:.4} ± {sroll:.4}°"
     );
 }
 
 fn print_georef(g: &GeorefResult) {
     let Some(pose) = &g.camera.pose else { return };
-    println!(
+    summary!(
         "georeferenced pose ({}, {}): RMS {:.4} px, variance factor {:.2}",
         pose.crs,
         pose.vertical_reference
@@ -655,7 +652,7 @@ fn print_georef(g: &GeorefResult) {
         .iter()
         .map(|a| a.2)
         .fold(0.0, f64::max);
-    println!(
+    summary!(
         "  antennas: {} residuals, largest {:.3} m, {} GPS outliers",
         g.antenna_residuals_m.len(),
         max,
@@ -663,15 +660,15 @@ fn print_georef(g: &GeorefResult) {
     );
     for (id, _, norm, outlier) in &g.antenna_residuals_m {
         if *outlier {
-            println!("  GPS outlier {id}: {norm:.3} m");
+            summary!("  GPS outlier {id}: {norm:.3} m");
         }
     }
     if let (Some(r), true) = (g.camera_gps_residual_m, g.camera_position_outlier) {
         let norm = r.iter().map(|c| c * c).sum::<f64>().sqrt();
-        println!("  GPS outlier camera_position: {norm:.3} m");
+        summary!("  GPS outlier camera_position: {norm:.3} m");
     }
     for w in &g.warnings {
-        eprintln!("warning: {w}");
+        warning!("{w}");
     }
 }
 

@@ -7,6 +7,7 @@ use sitecast_calib::registration::registration_error;
 use sitecast_camera::{CameraFile, FileFormat};
 
 use crate::failure::Failure;
+use crate::progress::summary;
 
 #[derive(Subcommand)]
 pub enum CameraCommand {
@@ -107,7 +108,7 @@ pub fn run(command: CameraCommand) -> Result<(), Failure> {
                 );
             }
             camera.write(&out).map_err(Failure::failed)?;
-            println!("wrote {}", out.display());
+            summary!("wrote {}", out.display());
             Ok(())
         }
     }

@@ -25,7 +25,7 @@ use sitecast_output::OutputSet;
 use sitecast_scene::io::load_scene;
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 
 /// Render the scene through the camera: depth, z-depth, object-id and normal maps, sky mask,
 /// previews, the depth histogram and its exponential fit.
@@ -45,7 +45,7 @@ pub struct DepthArgs {
     #[arg(long)]
     out: PathBuf,
     /// Ignore surfaces farther than this, metres.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     max_range: Option<f64>,
     /// N × N rays per pixel (1 to 8).
     #[arg(long, default_value_t = 1,
@@ -56,10 +56,11 @@ pub struct DepthArgs {
     #[arg(long)]
     mask: Option<PathBuf>,
     /// Threshold of --mask (a pixel counts where its value is above it).
-    #[arg(long, default_value_t = 0.0, requires = "mask")]
+    #[arg(long, default_value_t = 0.0, requires = "mask", allow_negative_numbers = true,
+          value_parser = crate::values::within::<f64>(.., "a finite number"))]
     mask_threshold: f64,
     /// Histogram bin width, metres (default: a round width giving about 100 bins).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     bin_width: Option<f64>,
     /// BVH build preset: faster builds or faster traversal.
     #[arg(long, value_enum, default_value_t = Quality::Medium)]
@@ -87,7 +88,6 @@ enum Quality {
 }
 
 pub fn run(args: DepthArgs, ui: &Ui) -> Result<(), Failure> {
-    check_numbers(&args)?;
     let camera = CameraFile::read(&args.camera).map_err(Failure::bad_input)?;
     let Some(geo_pose) = camera.pose.clone() else {
         return Err(Failure::usage(format!(
@@ -221,26 +221,6 @@ pub fn run(args: DepthArgs, ui: &Ui) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Rejects out-of-range numbers before anything is read.
-fn check_numbers(args: &DepthArgs) -> Result<(), Failure> {
-    for (name, value) in [
-        ("--max-range", args.max_range),
-        ("--bin-width", args.bin_width),
-    ] {
-        if let Some(v) = value {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Failure::usage(format!(
-                    "{name} {v}: must be a positive number of metres"
-                )));
-            }
-        }
-    }
-    if !args.mask_threshold.is_finite() {
-        return Err(Failure::usage("--mask-threshold must be a finite number"));
-    }
-    Ok(())
-}
-
 /// The scene must be in the camera's CRS: positions are compared as numbers.
 fn check_crs(camera_crs: &str, scene_crs: &str, args: &DepthArgs) -> Result<(), Failure> {
     let same = match (
@@ -264,7 +244,7 @@ fn check_crs(camera_crs: &str, scene_crs: &str, args: &DepthArgs) -> Result<(), 
 
 fn print_summary(s: &DepthSummary, args: &DepthArgs) {
     let p = &s.pixels;
-    println!(
+    summary!(
         "{} × {} pixels: {} hit ({:.1} %), {} sky, {} beyond the model, {} without a ray",
         s.image_size[0],
         s.image_size[1],
@@ -275,13 +255,15 @@ fn print_summary(s: &DepthSummary, args: &DepthArgs) {
         p.no_ray
     );
     if let Some(r) = &s.range {
-        println!(
+        summary!(
             "range: min {:.1} m, median {:.1} m, max {:.1} m",
-            r.min_m, r.median_m, r.max_m
+            r.min_m,
+            r.median_m,
+            r.max_m
         );
     }
     if let Some(f) = &s.exponential_fit {
-        println!(
+        summary!(
             "exponential fit over {} pixels: η = {:.4e} ± {:.1e} /m (KS distance {:.3}; uniform: {:.3})",
             f.count,
             f.eta_per_m,
@@ -291,7 +273,7 @@ fn print_summary(s: &DepthSummary, args: &DepthArgs) {
         );
     }
     let f = &s.figures;
-    println!(
+    summary!(
         "{} triangles, BVH {:.2} s, {} rays in {:.3} s ({:.1} M rays/s)",
         f.render.triangles,
         f.render.bvh_build_s,
@@ -299,5 +281,5 @@ fn print_summary(s: &DepthSummary, args: &DepthArgs) {
         f.render.trace_s,
         f.rays_per_s / 1e6
     );
-    println!("wrote {}", args.out.display());
+    summary!("wrote {}", args.out.display());
 }

@@ -15,6 +15,7 @@ mod report;
 mod run;
 mod survey;
 mod synth;
+mod values;
 mod visibility;
 
 use std::io::IsTerminal;
@@ -32,7 +33,7 @@ pub struct Cli {
     /// More detail on stderr (-v: debug, -vv: trace).
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     verbose: u8,
-    /// Only errors on stderr; no progress bars.
+    /// Only errors: no progress bars, summaries or warnings.
     #[arg(short, long, global = true, conflicts_with = "verbose")]
     quiet: bool,
     #[command(subcommand)]
@@ -50,7 +51,7 @@ enum Command {
     /// Inspect and convert camera files (camera.json, OpenCV FileStorage YAML).
     #[command(subcommand)]
     Camera(camera::CameraCommand),
-    Mesh(mesh::MeshArgs),
+    Mesh(Box<mesh::MeshArgs>),
     Depth(depth::DepthArgs),
     Run(run::RunArgs),
     Survey(survey::SurveyArgs),
@@ -89,7 +90,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Synth(command) => synth::run(command, &ui),
         Command::Calibrate(command) => calibrate::run(command, &ui),
         Command::Camera(command) => camera::run(command),
-        Command::Mesh(args) => mesh::run(args, &ui),
+        Command::Mesh(args) => mesh::run(*args, &ui),
         Command::Depth(args) => depth::run(args, &ui),
         Command::Run(args) => run::run(args, &ui),
         Command::Survey(args) => survey::run(args, &ui),

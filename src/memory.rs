@@ -51,12 +51,17 @@ pub fn check(what: &str, needed: u64, budget: u64) -> Result<(), Failure> {
     if needed <= budget {
         return Ok(());
     }
-    Err(Failure::usage(format!(
+    Err(over_budget(what, needed, budget))
+}
+
+/// The error of `what` needing `needed` bytes, over `budget`.
+pub fn over_budget(what: &str, needed: u64, budget: u64) -> Failure {
+    Failure::usage(format!(
         "{what} would need about {} of memory, over the budget of {} (--max-memory, default \
          half the machine's memory): check the numbers, or raise --max-memory",
         human(needed),
         human(budget)
-    )))
+    ))
 }
 
 /// Bytes as GiB, MiB or KiB with three significant figures.

@@ -15,7 +15,9 @@ use nalgebra::Point3;
 use serde_json::{json, Map, Value};
 use sitecast_camera::CameraFile;
 use sitecast_geo::dtm::RejectedCells;
-use sitecast_geo::{read_footprints, Bounds2, Crs, Dtm, DtmReadOptions, LocalFrame, Transformer};
+use sitecast_geo::{
+    read_footprints, Bounds2, Crs, Dtm, DtmReadOptions, GeoError, LocalFrame, Transformer,
+};
 use sitecast_output::OutputSet;
 use sitecast_scene::buildings::{extrude_buildings, BaseHeight, BuildingOptions, HeightSource};
 use sitecast_scene::error::SceneError;
@@ -67,16 +69,17 @@ pub struct MeshArgs {
     #[arg(long)]
     camera: Option<PathBuf>,
     /// Radius of the model around the centre, metres.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     radius: f64,
     /// Largest vertical error of the terrain TIN, metres.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     max_error: f64,
     /// Largest terrain error seen from the camera, pixels (default 0.5 with --camera).
-    #[arg(long, requires = "camera")]
+    #[arg(long, requires = "camera", value_parser = crate::values::positive::<f64>(crate::values::PIXELS))]
     max_pixel_error: Option<f64>,
     /// Every DTM sample within this distance of the centre is kept, metres.
-    #[arg(long, default_value_t = 200.0)]
+    #[arg(long, default_value_t = 200.0,
+          value_parser = crate::values::within(0.0.., "a number of metres ≥ 0"))]
     full_resolution_radius: f64,
     /// Attribute with the building height above the ground, metres.
     #[arg(long, default_value = "HAUTEUR")]
@@ -89,10 +92,10 @@ pub struct MeshArgs {
     #[arg(long, value_enum, value_delimiter = ',')]
     height_source: Vec<HeightSourceArg>,
     /// Height of one storey for the `levels` source, metres.
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     level_height: f64,
     /// Height of buildings for the `default` source, metres.
-    #[arg(long, default_value_t = 6.0)]
+    #[arg(long, default_value_t = 6.0, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     default_height: f64,
     /// DTM heights outside MIN,MAX metres are fill values, read as nodata and counted.
     #[arg(long, value_parser = parse_coords::<2>, allow_hyphen_values = true,
@@ -100,8 +103,12 @@ pub struct MeshArgs {
     plausible_heights: [f64; 2],
     /// A height source giving a building taller than this (metres) is not believed; the next
     /// source is tried and the repair reported.
-    #[arg(long, default_value_t = sitecast_scene::buildings::MAX_HEIGHT_M)]
+    #[arg(long, default_value_t = sitecast_scene::buildings::MAX_HEIGHT_M, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     max_building_height: f64,
+    /// Memory the meshing may use: 8G, 512M… (default: half the machine's memory). A DTM
+    /// window of more cells than it allows is refused before it is read.
+    #[arg(long, value_parser = crate::memory::parse_bytes)]
+    max_memory: Option<u64>,
     /// Building base from the DTM under the footprint: `min`, or a percentile such as `p50`.
     #[arg(long, default_value = "min", value_parser = parse_base)]
     base: BaseHeight,
@@ -138,7 +145,7 @@ struct Viewpoint {
 }
 
 pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
-    check_numbers(&args)?;
+    check_added_meshes(&args)?;
     let sources = height_sources(&args);
     let (crs, viewpoint) = site_crs_and_camera(&args)?;
     let crs_text = crs
@@ -157,6 +164,9 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
     };
 
     let bar = ui.step("reading the DTM window");
+    let budget = args
+        .max_memory
+        .unwrap_or_else(crate::memory::default_budget);
     let dtm = Dtm::read_site_window(
         &args.dtm,
         centre,
@@ -164,10 +174,29 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
         args.radius,
         &DtmReadOptions {
             plausible_heights_m: args.plausible_heights,
+            max_cells: budget / MESH_BYTES_PER_CELL,
             ..DtmReadOptions::default()
         },
     )
-    .map_err(Failure::bad_input)?;
+    .map_err(|e| match e {
+        GeoError::TooManyCells {
+            path,
+            what,
+            width,
+            height,
+            ..
+        } => crate::memory::over_budget(
+            &format!(
+                "meshing DTM '{}' ({what}: {width} × {height} cells)",
+                path.display()
+            ),
+            width
+                .saturating_mul(height)
+                .saturating_mul(MESH_BYTES_PER_CELL),
+            budget,
+        ),
+        other => Failure::bad_input(other),
+    })?;
     let origin = match &viewpoint {
         Some(v) => v.centre,
         None => {
@@ -316,34 +345,14 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Rejects non-finite and out-of-range numbers before anything is read.
-fn check_numbers(args: &MeshArgs) -> Result<(), Failure> {
-    let positive = [
-        ("--radius", args.radius),
-        ("--max-error", args.max_error),
-        ("--level-height", args.level_height),
-        ("--default-height", args.default_height),
-    ];
-    for (name, v) in positive {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(Failure::usage(format!(
-                "{name} {v}: must be a positive number of metres"
-            )));
-        }
-    }
-    if !(args.full_resolution_radius.is_finite() && args.full_resolution_radius >= 0.0) {
-        return Err(Failure::usage(format!(
-            "--full-resolution-radius {}: must be a number of metres >= 0",
-            args.full_resolution_radius
-        )));
-    }
-    if let Some(px) = args.max_pixel_error {
-        if !(px.is_finite() && px > 0.0) {
-            return Err(Failure::usage(format!(
-                "--max-pixel-error {px}: must be a positive number of pixels"
-            )));
-        }
-    }
+/// Memory bytes per DTM cell of the window meshed: measured 155 at full refinement (the
+/// fixture DTM meshed with --max-error 0.00001 at radius 1900 m less at 400 m: 85.7 MB over
+/// 552 000 cells, peak RSS: the heights, the TIN's candidates and triangles, the scene),
+/// rounded up.
+const MESH_BYTES_PER_CELL: u64 = 256;
+
+/// Each added mesh needs its position (numbers are checked as they are parsed).
+fn check_added_meshes(args: &MeshArgs) -> Result<(), Failure> {
     if args.add_mesh.len() != args.at.len() {
         return Err(Failure::usage(format!(
             "{} --add-mesh but {} --at: give one --at X,Y,Z per added mesh",

@@ -1,8 +1,42 @@
-//! Progress display on stderr: spinners for long steps, hidden when quiet or not on a terminal.
+//! What a command shows besides its results: progress on stderr (spinners for long steps,
+//! hidden when quiet or not on a terminal), its summary on stdout and its warnings on stderr
+//! ([`summary!`], [`warning!`]), all left out under `-q`, which shows errors alone. Data a
+//! command is asked to print (`camera show`, `camera compare`, `visibility sun`) is its
+//! result, not a summary, and is printed whatever `-q` says.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use indicatif::{ProgressBar, ProgressStyle};
+
+/// `-q`: set once, by [`Ui::new`], before any command runs.
+static QUIET: AtomicBool = AtomicBool::new(false);
+
+/// Whether summaries and warnings are shown (not under `-q`).
+pub fn shown() -> bool {
+    !QUIET.load(Ordering::Relaxed)
+}
+
+/// `println!` for a command's summary: nothing under `-q`.
+macro_rules! summary {
+    ($($arg:tt)*) => {
+        if $crate::progress::shown() {
+            println!($($arg)*);
+        }
+    };
+}
+pub(crate) use summary;
+
+/// A non-fatal problem on stderr as `warning: …` (the form `sitecast run` lists under its
+/// step): nothing under `-q`.
+macro_rules! warning {
+    ($($arg:tt)*) => {
+        if $crate::progress::shown() {
+            eprintln!("warning: {}", format_args!($($arg)*));
+        }
+    };
+}
+pub(crate) use warning;
 
 /// The user interface of a run: whether progress is shown.
 pub struct Ui {
@@ -10,8 +44,9 @@ pub struct Ui {
 }
 
 impl Ui {
-    /// `quiet` hides every progress display.
+    /// `quiet` hides every progress display, summary and warning.
     pub fn new(quiet: bool) -> Self {
+        QUIET.store(quiet, Ordering::Relaxed);
         Ui { quiet }
     }
 

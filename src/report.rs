@@ -7,7 +7,7 @@ use clap::Args;
 use sitecast_report::{layout, write_report, ReportOptions};
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 
 /// Write the site-survey report of a run folder: one self-contained HTML page.
 ///
@@ -42,9 +42,9 @@ pub fn run(args: ReportArgs, ui: &Ui) -> Result<(), Failure> {
     })?;
     step.finish_and_clear();
     for note in summary.missing() {
-        println!("  {note}");
+        summary!("  {note}");
     }
-    println!(
+    summary!(
         "wrote {} ({:.1} MB, {} images, {} sections) in {:.2} s",
         out.display(),
         summary.bytes as f64 / 1e6,

@@ -23,7 +23,7 @@ use clap::Args;
 use serde::Serialize;
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 use config::Config;
 use steps::{Layout, Step, StepName};
 
@@ -97,9 +97,9 @@ pub fn run(args: RunArgs, ui: &Ui) -> Result<(), Failure> {
     let (_, layout) = run_steps(&args.config, &args.out, &selection, args.force, ui)?;
     let report = layout.report();
     if report.is_file() {
-        println!("report: {}", report.display());
+        summary!("report: {}", report.display());
     }
-    println!("run folder: {} (log: run.log)", layout.root.display());
+    summary!("run folder: {} (log: run.log)", layout.root.display());
     Ok(())
 }
 

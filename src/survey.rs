@@ -23,7 +23,7 @@ use sitecast_visibility::model_file::ModelFile;
 use sitecast_visibility::prediction::{predict_relative_error, ErrorPrediction, PredictionInputs};
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 use crate::run::steps::{Layout, StepName};
 use crate::run::{run_steps, Selection};
 
@@ -163,7 +163,7 @@ pub fn run(args: SurveyArgs, ui: &Ui) -> Result<(), Failure> {
     bar.finish_and_clear();
     write_outputs(&survey, &candidates)?;
     print_table(&candidates, &assumptions);
-    println!("survey: {}", survey.display());
+    summary!("survey: {}", survey.display());
     Ok(())
 }
 
@@ -346,7 +346,7 @@ fn write_outputs(survey: &Path, candidates: &[Candidate]) -> Result<(), Failure>
 }
 
 fn print_table(candidates: &[Candidate], a: &Assumptions) {
-    println!(
+    summary!(
         "predicted mean relative error of V per range ({}; every surface pixel counted)",
         a.source
     );
@@ -360,7 +360,7 @@ fn print_table(candidates: &[Candidate], a: &Assumptions) {
     for range in &first.prediction.ranges {
         header.push_str(&format!(" {:>8}", format!("0–{}", range.upper_m)));
     }
-    println!("{header}");
+    summary!("{header}");
     for c in candidates {
         let mut row = format!(
             "{:>8.1} {:>7.1}% {:>9.0} {:>9.0}",
@@ -372,7 +372,7 @@ fn print_table(candidates: &[Candidate], a: &Assumptions) {
         for range in &c.prediction.ranges {
             row.push_str(&format!(" {:>7.1}%", 100.0 * range.mean_relative_error));
         }
-        println!("{row}");
+        summary!("{row}");
     }
 }
 

@@ -13,7 +13,7 @@ use sitecast_synth::{
 };
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 
 #[derive(Subcommand)]
 pub enum SynthCommand {
@@ -90,6 +90,10 @@ pub enum SynthCommand {
             requires = "geodetic_gps"
         )]
         geoid_offset: f64,
+        /// Memory the views may use: 8G, 512M… (default: half the machine's memory). A number
+        /// of views beyond it is refused before any is generated.
+        #[arg(long, value_parser = crate::memory::parse_bytes)]
+        max_memory: Option<u64>,
     },
     /// Render a MATILDA-like image series of a site's camera: clear days and fog episodes.
     ///
@@ -191,20 +195,20 @@ pub fn run(command: SynthCommand, ui: &Ui) -> Result<(), Failure> {
             let files = site.write(&out, &command).map_err(Failure::failed)?;
             bar.finish_and_clear();
             let (width, height, _, _) = site.dtm_grid();
-            println!("wrote synthetic site (seed {seed}) to {}", out.display());
-            println!(
+            summary!("wrote synthetic site (seed {seed}) to {}", out.display());
+            summary!(
                 "  {}  DTM {width}×{height} cells at {} m, EPSG:2154, DEFLATE GeoTIFF",
                 files.dtm.display(),
                 size.cell_size_m()
             );
-            println!(
+            summary!(
                 "  {}  {} buildings, layer '{}'",
                 files.buildings.display(),
                 site.buildings.len(),
                 sitecast_synth::BUILDING_LAYER
             );
-            println!("  {}  true camera with pose", files.camera.display());
-            println!("  {}  ground truth", files.manifest.display());
+            summary!("  {}  true camera with pose", files.camera.display());
+            summary!("  {}  ground truth", files.manifest.display());
             Ok(())
         }
         SynthCommand::Views {
@@ -218,6 +222,7 @@ pub fn run(command: SynthCommand, ui: &Ui) -> Result<(), Failure> {
             images,
             geodetic_gps,
             geoid_offset,
+            max_memory,
         } => {
             let gps_crs = if geodetic_gps {
                 GpsFrame::Geodetic4979 {
@@ -235,6 +240,12 @@ pub fn run(command: SynthCommand, ui: &Ui) -> Result<(), Failure> {
                 gps_crs,
                 ..ViewsSpec::default()
             };
+            let budget = max_memory.unwrap_or_else(crate::memory::default_budget);
+            crate::memory::check(
+                &format!("{views} synthetic views"),
+                views_memory_bytes(&spec),
+                budget,
+            )?;
             synth_views(&camera, &out, &spec, images, ui)
         }
         SynthCommand::Series {
@@ -327,24 +338,25 @@ fn synth_series(
         .iter()
         .filter(|m| m.specular().is_some())
         .count();
-    println!(
+    summary!(
         "wrote {total} images ({w}×{h}, seed {}) to {} in {elapsed:.1} s ({prepared_s:.1} s to prepare)",
         spec.seed,
         out.display()
     );
-    println!(
+    summary!(
         "  {clear} clear-day images on {} days every {} min ({flagged} flagged clear sky)",
-        spec.clear_days, spec.interval_min
+        spec.clear_days,
+        spec.interval_min
     );
     if !fog.is_empty() {
         let lo = fog.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = fog.iter().copied().fold(0.0, f64::max);
-        println!(
+        summary!(
             "  {} fog and haze images, V {lo:.0} m … {hi:.0} m",
             fog.len()
         );
     }
-    println!(
+    summary!(
         "  pixels: {lambertian} Lambertian, {specular} specular ({} windows, {} glass façade, {} metal roof), {} sky",
         counts[Material::Window as usize],
         counts[Material::GlassFacade as usize],
@@ -352,17 +364,29 @@ fn synth_series(
         counts[Material::Sky as usize]
     );
     let location = series.location();
-    println!(
+    summary!(
         "  sun for {:.4}° N, {:.4}° E; scene {}",
-        location.latitude_deg, location.longitude_deg, input.scene_source
+        location.latitude_deg,
+        location.longitude_deg,
+        input.scene_source
     );
-    println!(
+    summary!(
         "  {}  {}  {}/",
         files.index.display(),
         files.camera.display(),
         out.join("truth").display()
     );
     Ok(())
+}
+
+/// Memory bytes per corner of a synthetic view: measured 95 for 48-corner views (peak RSS of
+/// 2000 views less that of 200, over 1800 × 48 corners: the corners, their truth, and
+/// views.json and truth.json built as text before they are written), rounded up.
+const VIEW_BYTES_PER_CORNER: u64 = 128;
+
+/// The memory `synth views` needs for `spec`, bytes, before generating anything.
+fn views_memory_bytes(spec: &ViewsSpec) -> u64 {
+    (spec.views as u64).saturating_mul(spec.target.corner_count() as u64 * VIEW_BYTES_PER_CORNER)
 }
 
 /// `synth views`: everything is checked and generated before anything is written, so bad input
@@ -414,13 +438,13 @@ fn synth_views(
     bar.finish_and_clear();
 
     let written = &set.views;
-    println!(
+    summary!(
         "wrote {} synthetic views (seed {}) to {}",
         written.views.len(),
         spec.seed,
         out.display()
     );
-    println!(
+    summary!(
         "  {}  {} corners each ({} px noise, {} outliers), GPS in {} (σ {} m)",
         files.views.display(),
         written.target.corner_count(),
@@ -429,12 +453,12 @@ fn synth_views(
         written.gps_crs.as_deref().unwrap_or_default(),
         spec.gps_sigma_m
     );
-    println!(
+    summary!(
         "  {}  true camera, board poses, antenna positions, outliers",
         files.truth.display()
     );
     if let (Some(first), Some(last)) = (files.images.first(), files.images.last()) {
-        println!(
+        summary!(
             "  {} … {}  rendered photos",
             first.display(),
             last.display()

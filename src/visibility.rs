@@ -25,19 +25,20 @@ use sitecast_geo::{Crs, Transformer};
 use sitecast_output::OutputSet;
 use sitecast_visibility::evaluation::classification_scores;
 use sitecast_visibility::lambertian::{
-    sample_pixels, LambertianResult, Pass, UsedImage, MIN_FRACTION_ABOVE_THRESHOLD,
+    sample_pixels, LambertianResult, Pass, UsedImage, CONTRAST_FRACTION_RANGE,
+    MIN_FRACTION_ABOVE_THRESHOLD, MIN_SUN_ELEVATION_RANGE_DEG, THRESHOLD_RANGE,
 };
 use sitecast_visibility::raster::{grid_to_true_north, preview_png, read_normals};
 use sitecast_visibility::{
     format_sun_csv_row, format_time, lambertian_map, parse_time, parse_times_list,
     sky_element_profile, sun_position, Atmosphere, CameraAdaptation, ClearSkyMethod, ClearSkyRule,
     Direction, IlluminationModel, LambertianOptions, MeterCheck, Normalisation, PerezParameters,
-    Profile, SeriesIndex, Site, SkyLuminance, SkyReference, SunOptions, PAPER_SKY_ELEMENT,
+    Profile, RowNote, SeriesIndex, Site, SkyLuminance, SkyReference, SunOptions, PAPER_SKY_ELEMENT,
     SUN_CSV_HEADER,
 };
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 
 #[derive(Subcommand)]
 pub enum VisibilityCommand {
@@ -367,7 +368,8 @@ pub struct LambertianArgs {
     #[arg(long, value_enum)]
     sky_reference: Option<SkyReferenceName>,
     /// Confidence threshold counted in the summary and highlighted in the preview.
-    #[arg(long, default_value_t = 0.9, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.9, allow_negative_numbers = true,
+          value_parser = crate::values::within(THRESHOLD_RANGE, "a correlation in [-1, 1]"))]
     threshold: f64,
     /// A known Lambertian mask (255 = Lambertian surface, 0 = not; e.g. a simulated series'
     /// truth/lambertian.png): precision and recall of the map at --threshold over the non-sky
@@ -392,26 +394,29 @@ pub struct LambertianArgs {
     /// site is known, clear-sky images whose reading disagrees with the clear-sky model of
     /// --sky-element by more than this (|ln(reading/model) − its median|: a cloud on the
     /// meter's element) are left out; 0 keeps them all.
-    #[arg(long, default_value_t = MeterCheck::DEFAULT_TOLERANCE)]
+    #[arg(long, default_value_t = MeterCheck::DEFAULT_TOLERANCE,
+          value_parser = crate::values::within(0.0.., "a number ≥ 0 (0 turns the check off)"))]
     meter_tolerance: f64,
     /// c = E_sky / E_sun of eqs. 19–20, for --profile normals (and the walls from which
     /// any-orientation reads its azimuths).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = crate::values::positive::<f64>("a positive ratio"))]
     ambient_ratio: f64,
     /// What the camera's exposure follows, for --profile normals (eqs. 19–20).
     #[arg(long, value_enum, default_value_t = AdaptationName::Sunlight)]
     adaptation: AdaptationName,
     /// Images with the sun lower than this are not used, degrees.
-    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true,
+          value_parser = crate::values::within(MIN_SUN_ELEVATION_RANGE_DEG, "degrees in [-90, 90)"))]
     min_sun_elevation: f64,
     /// How clear-sky images are chosen.
     #[arg(long, value_enum, default_value_t = ClearSkyName::Auto)]
     clear_sky: ClearSkyName,
     /// Minimum visibility_m of a clear-sky image, metres.
-    #[arg(long, default_value_t = 10_000.0)]
+    #[arg(long, default_value_t = 10_000.0, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     clear_visibility: f64,
     /// Clear-sky images by contrast: at least this fraction of the 90th percentile.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5,
+          value_parser = crate::values::within(CONTRAST_FRACTION_RANGE, "a fraction in (0, 1]"))]
     contrast_fraction: f64,
     #[command(flatten)]
     sun: SunModelArgs,
@@ -434,6 +439,8 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
     let elevation_m = site.as_ref().map_or(0.0, |s| s.site.elevation_m);
     let sun_options = args.sun.options(elevation_m)?;
     let index = SeriesIndex::read(&args.index, &args.images).map_err(Failure::bad_input)?;
+    // The map reports the index's skipped rows with its own (unusable images).
+    calibrate::warn_rows(&args.index, &index.notes, "image used");
 
     let sky_mask = match &args.sky_mask {
         Some(path) => Some(read_mask(path, width, height, 127.0).map_err(Failure::bad_input)?),
@@ -553,9 +560,7 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
     }
     let result = result.map_err(Failure::bad_input)?;
     let report = &result.report;
-    for s in &report.skipped {
-        tracing::warn!("{}: {s}: skipped", args.index.display());
-    }
+    calibrate::warn_rows(&args.index, &report.skipped, "skipped");
     for w in &report.warnings {
         tracing::warn!("{w}");
     }
@@ -632,7 +637,7 @@ fn run_lambertian(args: LambertianArgs, ui: &Ui) -> Result<(), Failure> {
     set.commit().map_err(Failure::failed)?;
     print_summary(&result, &args, &outputs);
     if let Some(s) = scores {
-        println!(
+        summary!(
             "against the truth: precision {:.3}, recall {:.3} at r ≥ {} ({} pixels: {} true, {} false positives, {} missed)",
             s.precision, s.recall, args.threshold, s.evaluated, s.true_positive, s.false_positive, s.false_negative
         );
@@ -964,9 +969,11 @@ fn summary_json(
             "not_clear": r.not_clear,
             "meter_disagrees": r.meter_check.as_ref().map_or(0, |m| m.rejected.len()),
             "skipped": r.skipped.len(),
+            "used_with_a_problem": index.notes.len(),
             "used": r.images.len(),
         },
-        "skipped": r.skipped.iter().map(|s| json!({"line": s.line, "file": s.file, "reason": s.reason})).collect::<Vec<_>>(),
+        "skipped": r.skipped.iter().map(row_note_json).collect::<Vec<_>>(),
+        "used_with_a_problem": index.notes.iter().map(row_note_json).collect::<Vec<_>>(),
         "threshold": r.threshold,
         "pixels": {
             "total": pixels,
@@ -997,6 +1004,11 @@ const NORMALISATION_CRITERION: &str = "of the candidates computed on the compare
     one with the most surface (non-sky) pixels at r ≥ threshold, then the highest mean r; the \
     first listed (the first pass's) on a tie";
 
+/// An index row's problem, in the summary.
+fn row_note_json(note: &RowNote) -> Value {
+    json!({"line": note.line, "file": note.file, "reason": note.reason})
+}
+
 /// A JSON number, or null when not finite.
 fn finite(v: f64) -> Value {
     if v.is_finite() {
@@ -1009,14 +1021,14 @@ fn finite(v: f64) -> Value {
 fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &OutputNames) {
     let r = &result.report;
     if !r.skipped.is_empty() {
-        println!(
+        summary!(
             "skipped {} row(s) of '{}' (listed above and in {})",
             r.skipped.len(),
             args.index.display(),
             outputs.summary
         );
     }
-    println!(
+    summary!(
         "{} clear-sky image(s) used ({}: {}); {} with the sun too low, {} not clear",
         r.images.len(),
         r.clear_sky.name(),
@@ -1030,7 +1042,7 @@ fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &Out
             .iter()
             .map(|(line, file, dq)| format!("{file} (line {line}, {:+.0} %)", 100.0 * dq.exp_m1()))
             .collect();
-        println!(
+        summary!(
             "luminance_cd_m2 against the clear-sky model of the sky element: median ratio {:.3} \
              over {} image(s); {} left out (off by more than {:.0} %, a cloud on the meter's \
              element?){}{}",
@@ -1042,7 +1054,7 @@ fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &Out
             left_out.join(", ")
         );
     }
-    println!(
+    summary!(
         "profile {}, normalisation {}: {} of {} valid pixels have r ≥ {} ({:.1} %)",
         r.profile,
         r.normalisation,
@@ -1075,7 +1087,7 @@ fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &Out
             })
             .collect();
         let best = c.best.map(|b| c.candidates[b].normalisation);
-        println!(
+        summary!(
             "normalisation {} {}: surface pixels ≥ {}{} on {}, {} of them: {}{}{}",
             r.normalisation,
             if c.chosen_from_data {
@@ -1110,7 +1122,7 @@ fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &Out
         );
     }
     if let Some(e) = r.normalisation_effect {
-        println!(
+        summary!(
             "without normalisation{}: {} pixels ≥ {} against {} with it (mean |Δr| {:.4}, max {:.4})",
             if e.row_step > 1 {
                 format!(" (on 1 row in {}, {} pixels)", e.row_step, e.pixels_compared)
@@ -1124,9 +1136,11 @@ fn print_summary(result: &LambertianResult, args: &LambertianArgs, outputs: &Out
             e.max_abs_delta_r
         );
     }
-    println!(
+    summary!(
         "{} images decoded in {:.2} s ({:.1} images/s)",
-        r.timing.images_decoded, r.timing.wall_s, r.timing.images_per_s
+        r.timing.images_decoded,
+        r.timing.wall_s,
+        r.timing.images_per_s
     );
-    println!("wrote {}", outputs.dir.join(&outputs.map).display());
+    summary!("wrote {}", outputs.dir.join(&outputs.map).display());
 }

@@ -298,9 +298,9 @@ impl Config {
         }
     }
 
-    /// Values every step would refuse, found before any step runs: the site CRS, and the
-    /// numbers that must be positive (a step would otherwise fail after the ones before it
-    /// ran, without the key or the line).
+    /// Values every step would refuse that no command-line parser checks, found before any
+    /// step runs: the CRSs and the plausible-height range (a step would otherwise fail after
+    /// the ones before it ran, without the key or the line).
     fn check_values(&self) -> Result<(), ConfigError> {
         let s = &self.site;
         let crs = s.site.crs.get_ref();
@@ -317,45 +317,11 @@ impl Config {
             }
             Err(e) => return Err(self.key_error(&s.site.crs.span(), "[site] crs", e)),
         }
-        let positive: [(&str, &Value<f64>); 15] = [
-            ("[calibration] gps_sigma", &s.calibration.gps_sigma),
-            ("[calibration] square_size", &s.calibration.square_size),
-            (
-                "[calibration] ransac_threshold",
-                &s.calibration.ransac_threshold,
-            ),
-            ("[scene] radius", &s.scene.radius),
-            ("[scene] max_error", &s.scene.max_error),
-            ("[scene] max_pixel_error", &s.scene.max_pixel_error),
-            (
-                "[scene] full_resolution_radius",
-                &s.scene.full_resolution_radius,
-            ),
-            ("[scene] level_height", &s.scene.level_height),
-            ("[scene] default_height", &s.scene.default_height),
-            ("[scene] max_building_height", &s.scene.max_building_height),
-            ("[depth] max_range", &s.depth.max_range),
-            ("[depth] bin_width", &s.depth.bin_width),
-            (
-                "[visibility] fit_max_visibility",
-                &s.visibility.fit_max_visibility,
-            ),
-            (
-                "[visibility] clear_visibility",
-                &s.visibility.clear_visibility,
-            ),
-            ("[visibility] gamma", &s.visibility.gamma),
-        ];
-        for (key, value) in positive {
-            if let Some(v) = value {
-                let x = *v.get_ref();
-                if !(x.is_finite() && x > 0.0) {
-                    return Err(self.key_error(
-                        &v.span(),
-                        key,
-                        format!("{x} must be a positive number"),
-                    ));
-                }
+        // Numbers are checked by each step's command-line parser when the run is planned
+        // (steps::plan); the CRSs here, because the commands check them only when they run.
+        if let Some(gps_crs) = &s.calibration.gps_crs {
+            if let Err(e) = sitecast_geo::Crs::from_user_input(gps_crs.get_ref()) {
+                return Err(self.key_error(&gps_crs.span(), "[calibration] gps_crs", e));
             }
         }
         if let Some(v) = &s.scene.plausible_heights {
@@ -365,16 +331,6 @@ impl Config {
                     &v.span(),
                     "[scene] plausible_heights",
                     format!("[{lo}, {hi}] must be finite with min < max"),
-                ));
-            }
-        }
-        if let Some(v) = &s.depth.samples {
-            let max = sitecast_depth::render::MAX_SAMPLES;
-            if !(1..=max).contains(v.get_ref()) {
-                return Err(self.key_error(
-                    &v.span(),
-                    "[depth] samples",
-                    format!("{} must be 1 to {max}", v.get_ref()),
                 ));
             }
         }
@@ -433,6 +389,7 @@ pub enum CalibrationSource {
 
 #[cfg(test)]
 mod tests {
+    use super::super::steps::{plan, Layout};
     use super::*;
 
     fn write(dir: &Path, text: &str) -> PathBuf {
@@ -458,29 +415,80 @@ mod tests {
         );
     }
 
-    /// Issue 15, point 9: these were caught only after calibrate ran, without key or line.
+    /// Issue 15, point 9: these were caught only after calibrate ran (or after three steps),
+    /// without key or line; each is now refused when the run is planned, before any step.
     #[test]
     fn issue15_bad_values_are_found_before_any_step_with_their_line() {
         let dir = tempfile::tempdir().unwrap();
+        let images = dir.path().join("images");
+        std::fs::create_dir_all(&images).unwrap();
+        std::fs::write(
+            dir.path().join("index.csv"),
+            "file,time,visibility_m\na.png,2026-03-21T08:00:00Z,100\n",
+        )
+        .unwrap();
+        // The mesh step needs its radius: a site without one fails there first.
+        let base = format!("{MINIMAL}radius = 1900\n");
+        let with_series = format!(
+            "{base}\n[series]\nimages = \"images\"\nindex = \"index.csv\"\n\n[lambertian]\nprofile = \"sinusoid\"\n"
+        );
+        let planned = |text: &str| -> String {
+            let layout = Layout {
+                root: dir.path().join("run"),
+            };
+            match Config::read(&write(dir.path(), text)) {
+                Err(e) => e.to_string(),
+                Ok(config) => plan(&config, &layout).err().unwrap().to_string(),
+            }
+        };
         for (text, key, line) in [
             (MINIMAL.replace("EPSG:2154", "EPSG:abc"), "[site] crs", 3),
             (MINIMAL.replace("EPSG:2154", "EPSG:4326"), "[site] crs", 3),
-            (format!("{MINIMAL}radius = -5\n"), "[scene] radius", 10),
             (
-                format!("{MINIMAL}max_pixel_error = -3\n"),
-                "[scene] max_pixel_error",
-                10,
+                MINIMAL.replace("[calibration]\n", "[calibration]\ngps_crs = \"EPSG:abc\"\n"),
+                "[calibration] gps_crs",
+                6,
+            ),
+            (format!("{MINIMAL}radius = -5\n"), "radius", 10),
+            (
+                format!("{base}max_pixel_error = -3\n"),
+                "max_pixel_error",
+                11,
+            ),
+            (format!("{base}\n[depth]\nsamples = 0\n"), "samples", 13),
+            (format!("{with_series}threshold = 7\n"), "threshold", 18),
+            (
+                format!("{with_series}min_sun_elevation = 200\n"),
+                "min_sun_elevation",
+                18,
             ),
             (
-                format!("{MINIMAL}\n[depth]\nsamples = 0\n"),
-                "[depth] samples",
-                12,
+                format!("{with_series}contrast_fraction = -1\n"),
+                "contrast_fraction",
+                18,
+            ),
+            (
+                format!("{with_series}ambient_ratio = -2\n"),
+                "ambient_ratio",
+                18,
+            ),
+            (
+                format!("{with_series}meter_tolerance = -1\n"),
+                "meter_tolerance",
+                18,
+            ),
+            (
+                format!("{with_series}\n[visibility]\nlambertian_threshold = 5\n"),
+                "lambertian_threshold",
+                20,
+            ),
+            (
+                format!("{with_series}\n[visibility]\ngamma = 0\n"),
+                "gamma",
+                20,
             ),
         ] {
-            let message = Config::read(&write(dir.path(), &text))
-                .err()
-                .unwrap()
-                .to_string();
+            let message = planned(&text);
             assert!(
                 message.contains(key) && message.contains(&format!("line {line}")),
                 "{key}: {message}"

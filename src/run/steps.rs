@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
 use sitecast_report::layout;
-use sitecast_visibility::series::split_csv_line;
+use sitecast_visibility::series::SeriesIndex;
 use toml::Spanned;
 
 use super::config::{CalibrationSource, Config, ConfigError, Value};
@@ -578,16 +578,16 @@ fn plan_visibility(
         reason,
     })? {
         let mut argv = Argv::new(&["visibility", "evaluate"]);
-        argv.arg(layout.estimates());
-        series_args(&mut argv);
-        argv.path("--model", &layout.model())
+        argv.arg(layout.estimates())
+            .path("--index", &index)
+            .path("--model", &layout.model())
             .arg("--label")
             .arg(&s.site.name)
             .path("--out", &layout.evaluation());
         steps.push(Step {
             name: StepName::Evaluate,
             argv,
-            inputs: vec![layout.estimates(), layout.model(), images, index],
+            inputs: vec![layout.estimates(), layout.model(), index],
             outputs: vec![layout.evaluation()],
         });
     }
@@ -595,21 +595,8 @@ fn plan_visibility(
 }
 
 /// Whether the series index gives a true visibility for at least one image (the evaluate
-/// step's ground truth). Only the header and that column are looked at here; the visibility
-/// commands check the rest.
+/// step's ground truth), read as the visibility commands read it.
 fn index_has_visibility(index: &Path) -> Result<bool, String> {
-    let text = std::fs::read_to_string(index)
-        .map_err(|e| format!("cannot read the series index '{}': {e}", index.display()))?;
-    let mut lines = text.lines();
-    let header = split_csv_line(lines.next().unwrap_or_default())
-        .map_err(|e| format!("series index '{}', line 1: {e}", index.display()))?;
-    let Some(column) = header.iter().position(|h| h.trim() == "visibility_m") else {
-        return Ok(false);
-    };
-    Ok(lines.any(|line| {
-        split_csv_line(line)
-            .ok()
-            .and_then(|fields| fields.get(column).map(|v| !v.trim().is_empty()))
-            .unwrap_or(false)
-    }))
+    let series = SeriesIndex::read_values(index).map_err(|e| e.to_string())?;
+    Ok(series.rows.iter().any(|r| r.visibility_m.is_some()))
 }

@@ -23,12 +23,12 @@ use sitecast_visibility::model::{DepthModel, KOSCHMIEDER, V_MIN_M};
 use sitecast_visibility::model_file::{CalibrationMode, ModelFile, ModelInputs};
 use sitecast_visibility::pearson_r;
 use sitecast_visibility::raster::{grid_to_true_north, read_normals};
-use sitecast_visibility::series::{SeriesIndex, SeriesRow};
+use sitecast_visibility::series::{RowNote, SeriesIndex, SeriesRow};
 use sitecast_visibility::sky::PerezParameters;
 use sitecast_visibility::sun::{sun_position, Site, SunOptions};
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 
 /// Clear-sky images are those with V at least this when the index has no clear_sky column.
 pub const CLEAR_SKY_MIN_VISIBILITY_M: f64 = 10_000.0;
@@ -80,7 +80,7 @@ pub struct CalibrateArgs {
     #[arg(long, requires = "fit_eta")]
     fit_truncation: bool,
     /// Labelled mode: fit only images with V up to this, metres (the paper: 1000).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     fit_max_visibility: Option<f64>,
     /// Clear-sky images of the same camera (an index of the --images folder) for the
     /// pixel-wise labelled model's prior on surfaces the fitted images cannot see; default:
@@ -97,10 +97,11 @@ pub struct CalibrateArgs {
     #[arg(long, value_enum, default_value_t = ClearLightChoice::Measured)]
     clear_light: ClearLightChoice,
     /// Visibility on clear-sky images when the index does not give it, metres.
-    #[arg(long, default_value_t = 30_000.0)]
+    #[arg(long, default_value_t = 30_000.0, value_parser = crate::values::positive::<f64>(crate::values::METRES))]
     clear_visibility: f64,
     /// Lambertian confidence below which a pixel is not counted.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true,
+          value_parser = crate::values::within(-1.0f32..=1.0, "a confidence in [-1, 1]"))]
     lambertian_threshold: f32,
     /// Measure the sky intensity A∞ on this rectangle X0,Y0,X1,Y1 (pixels, end exclusive)
     /// instead of the depth step's sky mask.
@@ -113,7 +114,7 @@ pub struct CalibrateArgs {
     saturation: Option<f32>,
     /// The camera's gamma: grey levels are raised to it to be linear in luminance (1: a
     /// linear camera, as the paper assumes; about 2.2 for sRGB-like encoding).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::values::positive::<f32>("a positive exponent"))]
     gamma: f32,
     /// Output model file.
     #[arg(long)]
@@ -540,22 +541,29 @@ fn warn_about_sky<'a>(descriptors: impl Iterator<Item = &'a Descriptor>) {
     }
 }
 
-/// The series' index, with its skipped rows reported.
+/// Reads an index for the images in `images`, logging the rows it skips and those it uses with
+/// a problem.
 pub fn read_series(index: &Path, images: &Path) -> Result<SeriesIndex, Failure> {
     let series = SeriesIndex::read(index, images).map_err(Failure::bad_input)?;
-    for s in series.skipped.iter().take(10) {
+    warn_rows(index, &series.skipped, "skipped");
+    warn_rows(index, &series.notes, "image used");
+    Ok(series)
+}
+
+/// Logs the first few of `rows` of `index`, each a warning ending with what was done with the
+/// row (`consequence`), and how many more there are.
+pub fn warn_rows(index: &Path, rows: &[RowNote], consequence: &str) {
+    const LISTED: usize = 10;
+    for row in rows.iter().take(LISTED) {
+        tracing::warn!("{}: {row}; {consequence}", index.display());
+    }
+    if rows.len() > LISTED {
         tracing::warn!(
-            "{} line {}: {} skipped: {}",
+            "{}: {} more rows like these ({consequence})",
             index.display(),
-            s.line,
-            s.file,
-            s.reason
+            rows.len() - LISTED
         );
     }
-    if series.skipped.len() > 10 {
-        tracing::warn!("{} more rows skipped", series.skipped.len() - 10);
-    }
-    Ok(series)
 }
 
 pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
@@ -566,18 +574,6 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
     ];
     inputs.extend(args.clear_index.as_deref().map(|p| ("--clear-index", p)));
     crate::clobber::refuse_output_over_input("--out", &args.out, &inputs)?;
-    for (name, v) in [
-        ("--clear-visibility", Some(args.clear_visibility)),
-        ("--fit-max-visibility", args.fit_max_visibility),
-    ] {
-        if let Some(v) = v {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Failure::usage(format!(
-                    "{name} {v}: must be a positive number of metres"
-                )));
-            }
-        }
-    }
     let kind = args.model.unwrap_or(match args.mode {
         Mode::Labelled => Kind::Fitted,
         Mode::FogFree => Kind::Pixelwise,
@@ -610,7 +606,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         let paths: Vec<&Path> = series.rows.iter().map(|r| r.path.as_path()).collect();
         let level = detect_series_saturation(&paths, (depth.width as u32, depth.height as u32));
         if let Some(level) = level {
-            println!(
+            summary!(
                 "saturation: the images clip at grey level {:.0} of 255 (a histogram spike in most \
                  of them); those pixels are kept out (set --saturation to override)",
                 255.0 * level
@@ -698,7 +694,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         );
         let span = high / low;
         if scales.len() > 1 {
-            println!(
+            summary!(
                 "scale {scale}: {} model on {} images, relative σ {:.3}, measurable from {low:.0} m \
                  (noise floor) to {high:.0} m",
                 model.depth.name(),
@@ -717,7 +713,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
         )));
     };
     if scales.len() > 1 {
-        println!("scale {scale} kept: its model spans the widest range of visibility");
+        summary!("scale {scale} kept: its model spans the widest range of visibility");
     }
 
     let absolute = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
@@ -747,7 +743,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
     };
     file.write(&args.out).map_err(Failure::failed)?;
     let c = &file.calibration;
-    println!(
+    summary!(
         "{} model, {} calibration on {} images ({} left out), scale {scale}: Δρ̄ = {:.4} (±{:.1} %), relative σ {:.3}, measurable up to {:.0} m",
         c.model.depth.name(),
         match file.mode {
@@ -763,11 +759,11 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<(), Failure> {
     );
     if let DepthModel::Exponential { eta_per_m, .. } = c.model.depth {
         match c.eta_std_error_per_m {
-            Some(e) => println!("η = {eta_per_m:.4e} ± {e:.1e} /m (fitted)"),
-            None => println!("η = {eta_per_m:.4e} /m (from the depth map)"),
+            Some(e) => summary!("η = {eta_per_m:.4e} ± {e:.1e} /m (fitted)"),
+            None => summary!("η = {eta_per_m:.4e} /m (from the depth map)"),
         }
     }
-    println!("wrote {}", args.out.display());
+    summary!("wrote {}", args.out.display());
     Ok(())
 }
 
@@ -880,9 +876,18 @@ impl Job<'_> {
                     fog_light_contrasts = Some(contrasts);
                 }
                 Some(DepthModel::pixelwise(&range, &mass).ok_or_else(|| {
-                    Failure::usage(
-                        "no weighted pixel has any contrast: the pixel-wise model is empty",
-                    )
+                    Failure::usage(format!(
+                        "no pixel weighted by '{}' (Lambertian confidence above {}, on a \
+                         surface of '{}') has any contrast in the {} images of '{}': the \
+                         pixel-wise model is empty; check that the images show the scene (not \
+                         sky, black or saturated) and the Lambertian map, or lower \
+                         --lambertian-threshold",
+                        args.lambertian.display(),
+                        args.lambertian_threshold,
+                        args.depth.display(),
+                        sources.len(),
+                        args.index.display()
+                    ))
                 })?)
             }
             kind => Some(

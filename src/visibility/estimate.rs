@@ -13,7 +13,7 @@ use sitecast_visibility::time::format_time;
 
 use super::calibrate::{read_series, WeightInputs};
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 
 /// Images decoded at once: enough to keep every core busy, few enough that memory stays
 /// constant whatever the series' length.
@@ -132,12 +132,19 @@ pub fn run(args: EstimateArgs, ui: &Ui) -> Result<(), Failure> {
     })
     .map_err(Failure::failed)?;
     bar.finish_and_clear();
-    println!(
-        "{} images: {} estimated, {} at the ends of the measurable range, {} unreadable or bad rows → {}",
-        series.rows.len() + series.skipped.len(),
-        series.rows.len() + series.skipped.len() - errors - flagged,
-        flagged,
-        errors,
+    let images = series.rows.len() + series.skipped.len();
+    let noted = if series.notes.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " ({} of them used despite a problem in their row, listed above)",
+            series.notes.len()
+        )
+    };
+    summary!(
+        "{images} images: {} estimated{noted}, {flagged} at the ends of the measurable range, \
+         {errors} unreadable or bad rows → {}",
+        images - errors - flagged,
         args.out.display()
     );
     Ok(())

@@ -15,8 +15,11 @@ use sitecast_visibility::evaluation::{
 use sitecast_visibility::model::Flag;
 use sitecast_visibility::model_file::ModelFile;
 
-use super::calibrate::read_series;
+use sitecast_visibility::series::SeriesIndex;
+
+use super::calibrate::warn_rows;
 use crate::failure::Failure;
+use crate::progress::summary;
 
 /// Evaluate estimates against the index's ground truth: the paper's Table 1.
 ///
@@ -33,9 +36,6 @@ pub struct EvaluateArgs {
     /// The model, to draw its curve m(V).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Folder of the images (default: the index's folder).
-    #[arg(long)]
-    images: Option<PathBuf>,
     /// Label of the row in table1.md.
     #[arg(long, default_value = "sitecast")]
     label: String,
@@ -54,41 +54,58 @@ fn read_estimates(path: &Path) -> Result<Estimates, Failure> {
 
 pub fn run(args: EvaluateArgs) -> Result<(), Failure> {
     let estimates = read_estimates(&args.estimates)?;
-    let images = args.images.clone().unwrap_or_else(|| {
-        args.index
-            .parent()
-            .map(Path::to_path_buf)
-            .unwrap_or_default()
-    });
-    let series = read_series(&args.index, &images)?;
+    // Only the ground truth is needed, not the images, which need not be on this machine.
+    let series = SeriesIndex::read_values(&args.index).map_err(Failure::bad_input)?;
+    warn_rows(&args.index, &series.skipped, "skipped");
+    warn_rows(&args.index, &series.notes, "row used");
     let truth: HashMap<&str, f64> = series
         .rows
         .iter()
         .filter_map(|r| r.visibility_m.map(|v| (r.file.as_str(), v)))
         .collect();
     if truth.is_empty() {
+        let why = if series.columns.visibility_m {
+            format!(
+                "no row has a usable visibility_m ({} rows without one, {} skipped, listed above)",
+                series.rows.len(),
+                series.skipped.len()
+            )
+        } else {
+            "the header has no visibility_m column".to_string()
+        };
         return Err(Failure::usage(format!(
-            "index '{}' has no visibility_m: nothing to evaluate against",
+            "index '{}': {why}: nothing to evaluate against",
             args.index.display()
         )));
     }
-    let scored: Vec<(Scored, f64)> = estimates
+    let (scored, without_truth): (Vec<_>, Vec<_>) = estimates
         .rows
         .iter()
-        .filter_map(|r| {
-            truth.get(r.file.as_str()).map(|&t| {
-                (
-                    Scored {
-                        truth_m: t,
-                        estimate_m: r.visibility_m,
-                        flag: r.flag,
-                        bound_m: r.bound_m,
-                    },
-                    r.m_scene,
-                )
-            })
+        .partition(|r| truth.contains_key(r.file.as_str()));
+    let scored: Vec<(Scored, f64)> = scored
+        .into_iter()
+        .map(|r| {
+            (
+                Scored {
+                    truth_m: truth[r.file.as_str()],
+                    estimate_m: r.visibility_m,
+                    flag: r.flag,
+                    bound_m: r.bound_m,
+                },
+                r.m_scene,
+            )
         })
         .collect();
+    if scored.is_empty() {
+        return Err(Failure::usage(format!(
+            "no estimate of '{}' is of an image with ground truth in index '{}' ({} estimates, \
+             {} ground-truth rows): are they of the same series?",
+            args.estimates.display(),
+            args.index.display(),
+            estimates.rows.len(),
+            truth.len()
+        )));
+    }
     let plain: Vec<Scored> = scored.iter().map(|(s, _)| *s).collect();
     let tables: Vec<(Table1Way, _)> = Table1Way::ALL
         .iter()
@@ -201,9 +218,24 @@ pub fn run(args: EvaluateArgs) -> Result<(), Failure> {
         .map_err(plot_error)?;
     }
     set.commit().map_err(Failure::failed)?;
-    print!("{markdown}");
-    println!(
-        "{} estimates scored against {} ground-truth rows → {}",
+    summary!("{}", markdown.trim_end());
+    let mut left_out = Vec::new();
+    if !without_truth.is_empty() {
+        left_out.push(format!(
+            "{} without ground truth in the index",
+            without_truth.len()
+        ));
+    }
+    if estimates.errors > 0 {
+        left_out.push(format!("{} error rows", estimates.errors));
+    }
+    let left_out = if left_out.is_empty() {
+        String::new()
+    } else {
+        format!("; not scored: {}", left_out.join(", "))
+    };
+    summary!(
+        "{} estimates scored against {} ground-truth rows{left_out} → {}",
         scored.len(),
         truth.len(),
         args.out.display()

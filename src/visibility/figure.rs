@@ -7,6 +7,7 @@ use clap::Args;
 use sitecast_plot::{image_grid, Tile};
 
 use crate::failure::Failure;
+use crate::progress::summary;
 
 /// Put images side by side with their file names as captions (e.g. the previews of
 /// `visibility lambertian` for several profiles, as the paper's Fig. 3).
@@ -42,6 +43,6 @@ pub fn run(args: FigureArgs) -> Result<(), Failure> {
         | sitecast_plot::PlotError::InvalidInput { .. } => Failure::bad_input(e),
         other => Failure::failed(other),
     })?;
-    println!("wrote {}", args.out.display());
+    summary!("wrote {}", args.out.display());
     Ok(())
 }

@@ -514,3 +514,76 @@ fn issue15_gps_positions_that_agree_on_nothing_write_no_camera() {
     );
     assert!(!camera.exists());
 }
+
+/// Issue 15, point 13: messages that named an internal type, left out the file, or gave the
+/// wrong reason; and `-q`, which still printed the summary.
+#[test]
+fn issue15_calibration_messages_name_the_file_and_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let calibrate = |views: &Path, quiet: bool| {
+        let camera = views.with_extension("camera.json");
+        let mut args: Vec<&std::ffi::OsStr> = Vec::new();
+        if quiet {
+            args.push("-q".as_ref());
+        }
+        args.extend(
+            ["calibrate", "all"]
+                .iter()
+                .map(|s| std::ffi::OsStr::new(*s)),
+        );
+        args.push(views.as_os_str());
+        args.extend(
+            ["--crs", "EPSG:2154", "--out"]
+                .iter()
+                .map(|s| std::ffi::OsStr::new(*s)),
+        );
+        args.push(camera.as_os_str());
+        run(&args)
+    };
+    let edited = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| {
+        let case = dir.path().join(name);
+        std::fs::create_dir_all(&case).unwrap();
+        edited_site_views(&case, edit)
+    };
+    // A position of the wrong shape: what is expected, not the Rust type's name.
+    let views = edited("shape", &|v| v["views"][2]["antenna"] = "here".into());
+    let out = calibrate(&views, false);
+    assert_bad_input(&out);
+    let message = stderr(&out);
+    assert!(
+        message.contains(&views.display().to_string())
+            && message.contains(r#"{"x", "y", "z"} in metres"#)
+            && !message.contains("GpsPosition"),
+        "{message}"
+    );
+    // A bad gps_crs: the views file is named.
+    let views = edited("crs", &|v| v["gps_crs"] = "EPSG:abc".into());
+    let out = calibrate(&views, false);
+    assert_bad_input(&out);
+    let message = stderr(&out);
+    assert!(
+        message.contains(&format!("views '{}'", views.display())) && message.contains("EPSG:abc"),
+        "{message}"
+    );
+    // Repeated corners are said to be repeated, not "no target pose" or collinear.
+    let views = edited("repeated", &|v| {
+        let corners = v["views"][3]["corners"].as_array_mut().unwrap();
+        let first = corners[0].clone();
+        for c in corners.iter_mut() {
+            *c = first.clone();
+        }
+    });
+    let out = calibrate(&views, false);
+    assert_success(&out);
+    assert!(
+        stderr(&out).contains("47 of its 48 image corners repeat another corner's position"),
+        "{}",
+        stderr(&out)
+    );
+    // -q: no summary, no warning; the camera is still written.
+    let out = calibrate(&views, true);
+    assert_success(&out);
+    assert_eq!(stdout(&out), "");
+    assert_eq!(stderr(&out), "");
+    assert!(views.with_extension("camera.json").exists());
+}

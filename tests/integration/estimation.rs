@@ -108,15 +108,13 @@ fn estimate(model: &Path, images: &Path, index: &Path, out: &Path) -> std::proce
 }
 
 /// `sitecast visibility evaluate` of estimates against the index's truth.
-fn evaluate(estimates: &Path, index: &Path, images: &Path, out: &Path) -> std::process::Output {
+fn evaluate(estimates: &Path, index: &Path, out: &Path) -> std::process::Output {
     sitecast!(
         "visibility",
         "evaluate",
         estimates,
         "--index",
         index,
-        "--images",
-        images,
         "--out",
         out
     )
@@ -230,8 +228,6 @@ fn issue7_calibrate_estimate_evaluate_on_a_koschmieder_series() {
             &estimates,
             "--index",
             &index,
-            "--images",
-            &images,
             "--model",
             &model_path,
             "--out",
@@ -329,7 +325,7 @@ fn issue_14_the_default_calibration_fits_the_contrast_by_depth_at_a_chosen_scale
     let estimates = dir.path().join("estimates.csv");
     assert_success(&estimate(&model, &images, &index, &estimates));
     let eval = dir.path().join("eval");
-    assert_success(&evaluate(&estimates, &index, &images, &eval));
+    assert_success(&evaluate(&estimates, &index, &eval));
     // The simulator's exact physics: a few per cent below 1 km, as the pixel-wise model.
     let cells = table(&eval);
     assert!(cells[1].1 < 0.08, "fitted 0–1000 m: {cells:?}");
@@ -498,7 +494,7 @@ fn issue6_lambertian_map_of_a_simulated_series_separates_specular_surfaces() {
     let estimates = d.join("estimates.csv");
     assert_success(&estimate(&model, &images, &index, &estimates));
     let eval = d.join("eval");
-    assert_success(&evaluate(&estimates, &index, &images, &eval));
+    assert_success(&evaluate(&estimates, &index, &eval));
     let rows: Vec<f64> = std::fs::read_to_string(eval.join("table1.csv"))
         .unwrap()
         .lines()
@@ -577,7 +573,7 @@ fn issue_14_flagged_estimates_name_their_bound_and_table1_is_made_three_ways() {
         "the clear-sky images are beyond the measurable range"
     );
     let eval = dir.path().join("eval");
-    assert_success(&evaluate(&estimates, &index, &images, &eval));
+    assert_success(&evaluate(&estimates, &index, &eval));
     let markdown = std::fs::read_to_string(eval.join("table1.md")).unwrap();
     assert!(
         markdown.contains("(flagged images at their bound)")
@@ -616,4 +612,98 @@ fn issue15_an_output_over_an_input_is_refused() {
         stderr(&out)
     );
     assert_eq!(std::fs::read(&index).unwrap(), before);
+}
+
+/// Issue 15 (point 7): a bad ground truth does not stop an image being estimated; `evaluate`
+/// needs no images, says what it did not score and why, and refuses an impossible estimate.
+#[test]
+fn issue15_evaluate_scores_what_it_says_and_a_bad_truth_is_only_a_note() {
+    let dir = tempfile::tempdir().unwrap();
+    let (images, index, depth, lambertian) = series(dir.path(), 30);
+    let model = dir.path().join("model.json");
+    assert_success(&calibrate_series(
+        &images,
+        &index,
+        &depth,
+        &lambertian,
+        &model,
+        &["--fit-max-visibility", "1000"],
+    ));
+    // Line 3 is image 0001: its truth made impossible.
+    let text = std::fs::read_to_string(&index).unwrap();
+    let line_3 = text.lines().nth(2).unwrap().to_string();
+    let bad_truth = line_3.replace(line_3.split(',').nth(2).unwrap(), "-3");
+    let elsewhere = dir.path().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let bad_index = elsewhere.join("index.csv");
+    std::fs::write(&bad_index, text.replace(&line_3, &bad_truth)).unwrap();
+    let estimates = dir.path().join("estimates.csv");
+    let out = sitecast!(
+        "visibility",
+        "estimate",
+        "--model",
+        &model,
+        "--images",
+        &images,
+        "--index",
+        &bad_index,
+        "--out",
+        &estimates
+    );
+    assert_success(&out);
+    assert!(stderr(&out).contains("line 3 (0001.png): column 'visibility_m': -3 is out of range"));
+    let rows = std::fs::read_to_string(&estimates).unwrap();
+    let row = rows.lines().find(|l| l.starts_with("0001.png,")).unwrap();
+    assert!(!row.contains("error"), "{row}");
+    // The index's folder has no images: evaluate does not look for them. Its truths: the 30
+    // rows but 0001's, missing.png's included (an error row in the estimates).
+    let eval = dir.path().join("eval");
+    let out = evaluate(&estimates, &bad_index, &eval);
+    assert_success(&out);
+    assert!(
+        stdout(&out).contains(
+            "29 estimates scored against 30 ground-truth rows; not scored: 1 without ground \
+             truth in the index, 1 error rows"
+        ),
+        "{}",
+        stdout(&out)
+    );
+    // An impossible estimate is refused, naming the line, not dropped while counted.
+    let impossible = dir.path().join("impossible.csv");
+    let mut lines: Vec<String> = rows.lines().map(String::from).collect();
+    let mut fields: Vec<String> = lines[1].split(',').map(String::from).collect();
+    fields[3] = "-5".into();
+    lines[1] = fields.join(",");
+    std::fs::write(&impossible, lines.join("\n")).unwrap();
+    let out = evaluate(&impossible, &index, &dir.path().join("eval-bad"));
+    assert_bad_input(&out);
+    assert!(
+        stderr(&out).contains("line 2: visibility_m -5 is out of range"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!dir.path().join("eval-bad").exists());
+    // An index with no truth at all says so, and one whose truths are all unusable too.
+    let no_column = elsewhere.join("no-column.csv");
+    std::fs::write(
+        &no_column,
+        "file,time\n0001.png,2026-03-21T08:01:00+01:00\n",
+    )
+    .unwrap();
+    let out = evaluate(&estimates, &no_column, &dir.path().join("eval-none"));
+    assert_bad_input(&out);
+    assert!(stderr(&out).contains("the header has no visibility_m column"));
+    let unusable = elsewhere.join("unusable.csv");
+    std::fs::write(
+        &unusable,
+        "file,time,visibility_m\n0001.png,2026-03-21T08:01:00+01:00,-1\n",
+    )
+    .unwrap();
+    let out = evaluate(&estimates, &unusable, &dir.path().join("eval-none"));
+    assert_bad_input(&out);
+    assert!(
+        stderr(&out).contains("no row has a usable visibility_m"),
+        "{}",
+        stderr(&out)
+    );
 }

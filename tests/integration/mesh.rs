@@ -424,6 +424,57 @@ fn issue15_a_centre_outside_the_dtm_is_refused() {
     assert!(!out_dir.exists());
 }
 
+/// Issue 15, point 5: `mesh` on an 80000² VRT with `--radius 1900` went past 4 GB with no
+/// check. The window's cells are counted before they are read and refused beyond the memory
+/// budget, with the estimate.
+#[test]
+fn issue15_a_dtm_window_beyond_the_memory_budget_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    // The fixture's 4 km square at 0.05 m cells: 80000 × 80000, a VRT of a few hundred bytes.
+    let vrt = dir.path().join("fine.vrt");
+    tool(
+        "gdal_translate",
+        &[
+            "-q",
+            "-of",
+            "VRT",
+            "-outsize",
+            "80000",
+            "80000",
+            site("dtm.tif").to_str().unwrap(),
+            vrt.to_str().unwrap(),
+        ],
+    );
+    let out_dir = dir.path().join("scene");
+    let mesh = |budget: &str| {
+        sitecast!(
+            "mesh",
+            "--dtm",
+            &vrt,
+            "--center",
+            "628000,6848000",
+            "--crs",
+            "EPSG:2154",
+            "--radius",
+            "1900",
+            "--max-memory",
+            budget,
+            "--out",
+            &out_dir
+        )
+    };
+    let out = mesh("8G");
+    assert_bad_input(&out);
+    // 1900 m each way at 0.05 m, plus the half-cell margin: 76002 × 76002 cells × 256 bytes.
+    let err = stderr(&out);
+    assert!(
+        err.contains("(the window read: 76002 × 76002 cells) would need about 1.345 TiB")
+            && err.contains("over the budget of 8.000 GiB"),
+        "{err}"
+    );
+    assert!(!out_dir.exists());
+}
+
 /// Issue 15, point 4: absurd heights reached the scene — DTM cells of 1e30 and −1e6,
 /// `HAUTEUR` = 1e9, an added mesh's vertex at z = 1e12. The cells are nodata and counted (in
 /// the console and scene.json), the building height falls to the next source with a repair

@@ -359,8 +359,7 @@ fn issue8_survey_predicts_the_error_per_range_for_each_yaw() {
         "--yaw",
         "-20..20",
         "--step",
-        "20",
-        "-q"
+        "20"
     );
     assert_success(&out);
     // The run's model supplies ρ and Δρ̄; the calibration and scene are reused from the cache.

@@ -136,8 +136,6 @@ fn build_run(work: &Path) -> PathBuf {
         &estimates,
         "--index",
         &index,
-        "--images",
-        &images,
         "--model",
         &model,
         "--out",

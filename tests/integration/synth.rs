@@ -250,8 +250,7 @@ fn issue6_synth_series_renders_clear_days_and_fog_with_truth() {
         "--days",
         "2",
         "--fog-images",
-        "30",
-        "-q"
+        "30"
     );
     assert_success(&run);
     assert!(
@@ -532,4 +531,39 @@ fn issue6_synth_series_accepts_a_meshed_scene() {
         truth["scene"]["source"].as_str(),
         Some(scene.display().to_string().as_str())
     );
+}
+
+/// Issue 15, point 5: `synth views --views 100000000` went past 4 GB with no check; the views'
+/// memory is now estimated and refused beyond the budget before any is generated.
+#[test]
+fn issue15_synthetic_views_beyond_the_memory_budget_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("views");
+    let views = |count: &str, budget: &str| {
+        sitecast!(
+            "synth",
+            "views",
+            "--camera",
+            site("series/camera.json"),
+            "--out",
+            &out,
+            "--views",
+            count,
+            "--max-memory",
+            budget
+        )
+    };
+    let refused = views("100000000", "8G");
+    assert_bad_input(&refused);
+    // 10⁸ views × 48 corners × 128 bytes.
+    assert!(
+        stderr(&refused).contains("100000000 synthetic views would need about 572.205 GiB"),
+        "{}",
+        stderr(&refused)
+    );
+    assert!(!out.exists());
+    // The budget is what decides: 35 views fit in 1 MiB (210 KiB), 100 do not in 512 KiB
+    // (600 KiB).
+    assert_success(&views("35", "1M"));
+    assert_bad_input(&views("100", "512K"));
 }

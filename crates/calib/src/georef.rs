@@ -612,10 +612,14 @@ pub fn georeference(
         .enumerate()
     {
         let Some(pose) = pose else {
-            warnings.push(format!(
-                "view \"{}\" skipped: the intrinsic calibration has no target pose for it",
-                v.id
-            ));
+            // The intrinsic calibration says why it left the view out (collinear or repeated
+            // corners, a reprojection outlier…).
+            let reason = intrinsics
+                .per_view
+                .get(i)
+                .and_then(|r| r.rejected.as_deref())
+                .unwrap_or("the intrinsic calibration has no target pose for it");
+            warnings.push(format!("view \"{}\" skipped: {reason}", v.id));
             continue;
         };
         used.push((i, *pose));

@@ -21,7 +21,11 @@ pub const MIN_VIEWS: usize = 3;
 /// A position measured by GPS (or surveyed): geodetic in a geographic `gps_crs`, or
 /// projected coordinates in a projected one.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "a position: {\"x\", \"y\", \"z\"} in metres (projected gps_crs) or \
+                 {\"lat\", \"lon\", \"h\"} in degrees and metres (geographic gps_crs)"
+)]
 pub enum GpsPosition {
     /// Latitude and longitude in degrees, height in metres (ellipsoidal for EPSG:4979).
     Geodetic {

@@ -132,6 +132,17 @@ pub fn homography(
     let plane: Vec<Point2<f64>> = board.iter().map(|p| Point2::new(p.x, p.y)).collect();
     let t_board = normalising_transform(&plane)
         .ok_or_else(|| degenerate("the board corners are collinear"))?;
+    // Repeated positions would otherwise be reported as collinear, which misleads.
+    let mut positions: Vec<[f64; 2]> = image.iter().map(|p| [p.x, p.y]).collect();
+    positions.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    let repeats = positions.windows(2).filter(|w| w[0] == w[1]).count();
+    if repeats > 0 {
+        return Err(degenerate(&format!(
+            "{repeats} of its {} image corners repeat another corner's position (a detection \
+             error); remove this view",
+            image.len()
+        )));
+    }
     let t_image = normalising_transform(image).ok_or_else(|| {
         degenerate(
             "the image corners are collinear (board seen edge-on, or a detection error); \
@@ -565,6 +576,21 @@ mod tests {
         let err = homography("v7", &board(), &line).unwrap_err();
         assert!(
             err.to_string().contains("v7") && err.to_string().contains("collinear"),
+            "{err}"
+        );
+    }
+
+    /// Issue 15 (point 13): repeated corners were reported as collinear.
+    #[test]
+    fn issue15_repeated_corners_are_named_as_such() {
+        let k = k_true();
+        let (r, t) = poses()[0];
+        let mut image = pixels(&k, &r, &t);
+        image[5] = image[4];
+        image[9] = image[4];
+        let err = homography("v3", &board(), &image).unwrap_err().to_string();
+        assert!(
+            err.contains("v3") && err.contains("2 of its 48 image corners repeat"),
             "{err}"
         );
     }

@@ -439,7 +439,7 @@ fn blunder(k: usize, size: f64) -> [f64; 3] {
 /// noise, up or down, by more than that). Both at once (the last case) lose more information
 /// than either: there only the first two hold.
 #[test]
-fn issue_15_gps_blunders_cannot_turn_the_camera() {
+fn issue15_gps_blunders_cannot_turn_the_camera() {
     let options = GeorefOptions {
         reject_gps_outliers: true,
         ..GeorefOptions::new("EPSG:2154")

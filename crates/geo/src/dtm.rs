@@ -46,7 +46,14 @@ pub struct DtmReadOptions {
     /// value such as 1e30 or −1e6 that the band does not declare as nodata — and are read as
     /// nodata, counted in [`Dtm::rejected_cells`]. Default [`PLAUSIBLE_HEIGHTS_M`].
     pub plausible_heights_m: [f64; 2],
+    /// The most cells a read may make (the window read, and the grid it is reprojected to),
+    /// checked before they are allocated: a caller's memory budget over its bytes per cell.
+    /// Default [`DEFAULT_MAX_CELLS`].
+    pub max_cells: u64,
 }
+
+/// The default [`DtmReadOptions::max_cells`]: 1 GB of `f32` heights.
+pub const DEFAULT_MAX_CELLS: u64 = 250_000_000;
 
 /// Terrain heights on Earth, metres, with margin: the Dead Sea shore is at −430 m, Everest at
 /// 8 849 m.
@@ -58,6 +65,7 @@ impl Default for DtmReadOptions {
             max_cell_size: None,
             band: 1,
             plausible_heights_m: PLAUSIBLE_HEIGHTS_M,
+            max_cells: DEFAULT_MAX_CELLS,
         }
     }
 }
@@ -829,14 +837,16 @@ fn read_reprojected(
     let half_x = (radius / sx).ceil() + 1.0;
     let half_y = (radius / sy).ceil() + 1.0;
     let (width, height) = (2.0 * half_x, 2.0 * half_y);
-    if width * height > MAX_REPROJECTED_CELLS {
-        return Err(GeoError::dtm(
-            path,
-            format!(
-                "reprojecting {radius} m around the centre at the raster's {sx} x {sy} m cells would make {width}x{height} cells; read it coarser (max_cell_size) or reduce the radius"
-            ),
-        ));
-    }
+    check_cells(
+        path,
+        &format!(
+            "reprojecting {radius} m around the centre to {site_crs} at the raster's {sx} × \
+             {sy} m cells"
+        ),
+        width.min(u64::MAX as f64) as usize,
+        height.min(u64::MAX as f64) as usize,
+        options,
+    )?;
     let gt = [
         centre[0] - half_x * sx,
         sx,
@@ -858,9 +868,6 @@ fn read_reprojected(
     }
     Ok(dtm)
 }
-
-/// Upper bound on the cells of a reprojected window (4 bytes each): 2.5e8 cells is 1 GB.
-const MAX_REPROJECTED_CELLS: f64 = 2.5e8;
 
 /// The requested square expressed as bounds in the raster's CRS.
 fn window_in_raster_crs(
@@ -894,6 +901,27 @@ fn window_in_raster_crs(
     t.transform_bounds(&square)
 }
 
+/// [`GeoError::TooManyCells`] when `width` × `height` cells exceed `options.max_cells`.
+fn check_cells(
+    path: &Path,
+    what: &str,
+    width: usize,
+    height: usize,
+    options: &DtmReadOptions,
+) -> Result<(), GeoError> {
+    let (width, height) = (width as u64, height as u64);
+    if width.saturating_mul(height) <= options.max_cells {
+        return Ok(());
+    }
+    Err(GeoError::TooManyCells {
+        path: path.to_path_buf(),
+        what: what.to_string(),
+        width,
+        height,
+        limit: options.max_cells,
+    })
+}
+
 fn read_pixels(
     path: &Path,
     raster: OpenedRaster,
@@ -910,6 +938,7 @@ fn read_pixels(
         ),
         _ => (cols, rows),
     };
+    check_cells(path, "the window read", out_w, out_h, options)?;
     let band = raster
         .ds
         .rasterband(options.band)
@@ -998,10 +1027,13 @@ fn read_pixels(
     };
     if dtm.nodata_count() == dtm.heights.len() {
         let b = dtm.bounds();
+        let declared = nodata.map_or("the band declares no nodata value".to_string(), |v| {
+            format!("nodata value {v}")
+        });
         return Err(GeoError::dtm(
             path,
             format!(
-                "DTM window is all nodata (x [{:.3}, {:.3}], y [{:.3}, {:.3}], nodata value {nodata:?}): the site may be in a hole of the DTM; check the centre and the nodata value",
+                "DTM window is all nodata (x [{:.3}, {:.3}], y [{:.3}, {:.3}], {declared}): the site may be in a hole of the DTM; check the centre and the nodata value",
                 b.min_x, b.max_x, b.min_y, b.max_y
             ),
         ));

@@ -41,6 +41,26 @@ pub enum GeoError {
         reason: String,
     },
 
+    /// A DTM read would make more cells than the reader allows ([`crate::DtmReadOptions`]
+    /// `max_cells`, the caller's memory budget), found before any is allocated.
+    #[error(
+        "error reading DTM '{}': {what} would make {width} × {height} cells, more than the \
+         {limit} allowed; read it coarser or reduce the radius",
+        path.display()
+    )]
+    TooManyCells {
+        /// The raster file.
+        path: PathBuf,
+        /// What would make them: the window read, or the grid it is reprojected to.
+        what: String,
+        /// Columns.
+        width: u64,
+        /// Rows.
+        height: u64,
+        /// The most allowed.
+        limit: u64,
+    },
+
     /// A vector (footprint) source could not be read.
     #[error("error reading footprints '{}': {reason}", path.display())]
     Vector {

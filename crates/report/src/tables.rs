@@ -3,6 +3,7 @@
 //! may add columns; a missing column, a bad number or time, or an unknown flag is an error
 //! naming the file, the line and the reason.
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use chrono::{DateTime, FixedOffset};
@@ -163,6 +164,43 @@ impl Fields<'_> {
         })
     }
 
+    /// A number that must be positive (> 0, or infinite), as a visibility is.
+    fn positive(&self, at: usize, name: &str) -> Result<f64, ReportError> {
+        self.number_where(at, name, |v| v > 0.0, "a positive number (> 0, or inf)")
+    }
+
+    /// A number that must be ≥ 0 and finite, as a contrast is.
+    fn non_negative(&self, at: usize, name: &str) -> Result<f64, ReportError> {
+        self.number_where(
+            at,
+            name,
+            |v| v.is_finite() && v >= 0.0,
+            "a finite number ≥ 0",
+        )
+    }
+
+    fn number_where(
+        &self,
+        at: usize,
+        name: &str,
+        accept: impl Fn(f64) -> bool,
+        expected: &str,
+    ) -> Result<f64, ReportError> {
+        let v = self.number(at, name)?;
+        if accept(v) {
+            Ok(v)
+        } else {
+            Err(malformed(
+                self.path,
+                self.line,
+                &format!(
+                    "{name} {} is out of range: expected {expected}",
+                    self.get(at)?
+                ),
+            ))
+        }
+    }
+
     fn count(&self, at: usize, name: &str) -> Result<u64, ReportError> {
         let field = self.get(at)?;
         field.parse().map_err(|_| {
@@ -182,6 +220,17 @@ fn each_line<'a, T>(
     let mut out = Vec::new();
     for &(line, text) in &csv.lines {
         let fields = split_csv_line(text).map_err(|e| malformed(csv.path, line, &e))?;
+        if fields.len() != csv.columns.len() {
+            return Err(malformed(
+                csv.path,
+                line,
+                &format!(
+                    "{} fields where the header has {}",
+                    fields.len(),
+                    csv.columns.len()
+                ),
+            ));
+        }
         if let Some(row) = parse(Fields {
             path: csv.path,
             line,
@@ -208,7 +257,16 @@ pub fn parse_estimates(text: &str, path: &Path) -> Result<Estimates, ReportError
     ])?;
     let bound = csv.columns.iter().position(|c| c == "bound_m");
     let mut errors = 0;
+    // The line of each image's row: an image estimated twice would be scored twice.
+    let mut lines: HashMap<String, usize> = HashMap::new();
     let rows = each_line(&csv, |f| {
+        if let Some(first) = lines.insert(f.get(file)?.to_string(), f.line) {
+            return Err(malformed(
+                path,
+                f.line,
+                &format!("'{}' already has a row, on line {first}", f.get(file)?),
+            ));
+        }
         let flag = match f.get(flag)? {
             "ok" => Flag::Ok,
             "above_range" => Flag::AboveRange,
@@ -229,14 +287,14 @@ pub fn parse_estimates(text: &str, path: &Path) -> Result<Estimates, ReportError
         Ok(Some(EstimateRow {
             file: f.get(file)?.to_string(),
             time,
-            visibility_m: f.number(v, "visibility_m")?,
-            low_m: f.number(low, "visibility_low_m")?,
-            high_m: f.number(high, "visibility_high_m")?,
+            visibility_m: f.positive(v, "visibility_m")?,
+            low_m: f.number_where(low, "visibility_low_m", |v| v >= 0.0, "a number ≥ 0")?,
+            high_m: f.positive(high, "visibility_high_m")?,
             flag,
-            m_scene: f.number(m_scene, "m_scene")?,
-            noise_floor: f.number(floor, "noise_floor")?,
+            m_scene: f.non_negative(m_scene, "m_scene")?,
+            noise_floor: f.non_negative(floor, "noise_floor")?,
             bound_m: match bound {
-                Some(at) if !f.get(at)?.is_empty() => Some(f.number(at, "bound_m")?),
+                Some(at) if !f.get(at)?.is_empty() => Some(f.positive(at, "bound_m")?),
                 _ => None,
             },
         }))
@@ -323,6 +381,30 @@ missing.png,,,,,,\"error: line 62: missing file\",,
         let err = parse_estimates(&bad_time, path).unwrap_err().to_string();
         assert!(err.contains("line 2:"), "{err}");
         assert!(parse_estimates("", path).unwrap_err().is_bad_input());
+    }
+
+    #[test]
+    fn issue15_impossible_repeated_and_short_estimates_are_refused() {
+        let path = Path::new("estimates.csv");
+        let err = |text: String| parse_estimates(&text, path).unwrap_err().to_string();
+        assert_eq!(
+            err(ESTIMATES.replace(",412.3,", ",-5,")),
+            "'estimates.csv' is malformed: line 2: visibility_m -5 is out of range: expected a \
+             positive number (> 0, or inf)"
+        );
+        assert!(
+            err(ESTIMATES.replace(",412.3,", ",NaN,")).contains("visibility_m NaN is out of range")
+        );
+        assert!(err(ESTIMATES.replace(",3.05e-2,", ",-1,")).contains("m_scene -1 is out of range"));
+        assert!(err(ESTIMATES.replace(",371.0,", ",-1,")).contains("visibility_low_m -1"));
+        assert_eq!(
+            err(ESTIMATES.replace("0002.png", "0001.png")),
+            "'estimates.csv' is malformed: line 3: '0001.png' already has a row, on line 2"
+        );
+        assert_eq!(
+            err(ESTIMATES.replace(",ok,3.05e-2,9.6e-3", ",ok,3.05e-2")),
+            "'estimates.csv' is malformed: line 2: 8 fields where the header has 9"
+        );
     }
 
     #[test]

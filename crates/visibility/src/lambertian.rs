@@ -112,6 +112,7 @@
 //! (a cloud on the meter's element) are then left out ([`MeterCheck`]).
 
 use std::f64::consts::TAU;
+use std::ops::{Bound, Range, RangeBounds, RangeInclusive};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -121,7 +122,7 @@ use rayon::prelude::*;
 use crate::direction::Direction;
 use crate::lambertian_profiles::{north_sinusoid, CameraAdaptation, IlluminationModel};
 use crate::series::{
-    read_luminance_levels, LuminanceImage16, LuminanceLevels, SeriesIndex, SeriesRow, SkippedRow,
+    read_luminance_levels, LuminanceImage16, LuminanceLevels, RowNote, SeriesIndex, SeriesRow,
 };
 use crate::sky::{sky_illuminance_on_surface_lx, sky_luminance_cd_m2, PerezParameters};
 use crate::sun::{sun_position, Site, SunOptions, SunPosition};
@@ -499,7 +500,7 @@ pub struct LambertianReport {
     /// The images used, in index order.
     pub images: Vec<UsedImage>,
     /// Rows skipped: the index's own bad rows, then images that could not be used.
-    pub skipped: Vec<SkippedRow>,
+    pub skipped: Vec<RowNote>,
     /// The threshold counted.
     pub threshold: f64,
     /// Pixels in the map.
@@ -1893,7 +1894,7 @@ struct PassOutput {
     /// The images in the whole map.
     used: Vec<UsedImage>,
     /// Images that could not be decoded or normalised for the whole map.
-    skipped: Vec<SkippedRow>,
+    skipped: Vec<RowNote>,
     /// Images of the pass.
     tried: usize,
 }
@@ -2574,13 +2575,21 @@ fn default_batch_size(pixels: usize) -> usize {
     by_memory.clamp(2 * rayon::current_num_threads(), 64)
 }
 
-fn skip(row: &SeriesRow, reason: String) -> SkippedRow {
-    SkippedRow {
+fn skip(row: &SeriesRow, reason: String) -> RowNote {
+    RowNote {
         line: row.line,
         file: row.file.clone(),
         reason,
     }
 }
+
+/// The accepted [`LambertianOptions::threshold`]s: a correlation.
+pub const THRESHOLD_RANGE: RangeInclusive<f64> = -1.0..=1.0;
+/// The accepted [`LambertianOptions::min_sun_elevation_deg`]s, degrees.
+pub const MIN_SUN_ELEVATION_RANGE_DEG: Range<f64> = -90.0..90.0;
+/// The accepted [`LambertianOptions::contrast_fraction`]s: (0, 1].
+pub const CONTRAST_FRACTION_RANGE: (Bound<f64>, Bound<f64>) =
+    (Bound::Excluded(0.0), Bound::Included(1.0));
 
 fn check_options(
     index: &SeriesIndex,
@@ -2591,14 +2600,14 @@ fn check_options(
     if pixels == 0 {
         return bad("the camera's image has no pixels".into());
     }
-    if !(options.threshold.is_finite() && (-1.0..=1.0).contains(&options.threshold)) {
+    if !(options.threshold.is_finite() && THRESHOLD_RANGE.contains(&options.threshold)) {
         return bad(format!(
             "threshold {}: must be in [-1, 1]",
             options.threshold
         ));
     }
     if !(options.min_sun_elevation_deg.is_finite()
-        && (-90.0..90.0).contains(&options.min_sun_elevation_deg))
+        && MIN_SUN_ELEVATION_RANGE_DEG.contains(&options.min_sun_elevation_deg))
     {
         return bad(format!(
             "minimum sun elevation {}°: must be in [-90, 90)",
@@ -2612,8 +2621,7 @@ fn check_options(
         ));
     }
     if !(options.contrast_fraction.is_finite()
-        && options.contrast_fraction > 0.0
-        && options.contrast_fraction <= 1.0)
+        && CONTRAST_FRACTION_RANGE.contains(&options.contrast_fraction))
     {
         return bad(format!(
             "contrast fraction {}: must be in (0, 1]",
@@ -3613,10 +3621,19 @@ mod tests {
         csv.push_str("big.png,2024-03-20T10:40:00Z,3000\n"); // line 15
         csv.push_str("gone.png,2024-03-20T10:50:00Z,3000\n"); // line 16
         csv.push_str("i00.png,2024-03-20T10:50:00,3000\n"); // line 17
-        csv.push_str("i01.png,2024-03-20T10:50:00Z,bright\n"); // line 18
-        csv.push_str("i02.png,2024-03-20T10:50:00Z,\n"); // line 19: no value
+                                                            // Copies: an index naming a file twice skips the second row.
+        for (from, to) in [("i01.png", "again1.png"), ("i02.png", "again2.png")] {
+            std::fs::copy(dir.path().join(from), dir.path().join(to)).unwrap();
+        }
+        csv.push_str("again1.png,2024-03-20T10:55:00Z,bright\n"); // line 18: unreadable value
+        csv.push_str("again2.png,2024-03-20T10:58:00Z,\n"); // line 19: no value
         std::fs::write(dir.path().join("index.csv"), csv).unwrap();
         let index = SeriesIndex::read(&dir.path().join("index.csv"), dir.path()).unwrap();
+        // The unreadable luminance is "not known" to the index (a note), which the
+        // luminance profile then cannot use.
+        assert!(index.notes.iter().any(|n| n.to_string().starts_with(
+            "line 18 (again1.png): column 'luminance_cd_m2': 'bright' is not a number"
+        )));
         let mut options = LambertianOptions::new(Profile::Luminance);
         options.normalisation = Normalisation::None;
         let result = lambertian_map(&index, 2, 2, &options, &mut |_, _, _| {}).unwrap();
@@ -3642,7 +3659,7 @@ mod tests {
         );
         assert!(find(16).contains("not found"));
         assert!(find(17).contains("UTC offset"));
-        assert!(find(18).contains("not a number"));
+        assert!(find(18).contains("no luminance_cd_m2"), "{}", find(18));
         assert!(find(19).contains("no luminance_cd_m2"));
         assert_eq!(result.report.images.len(), 12);
         // Without a sky mask or any clear-sky column: all images, with a warning.
@@ -3662,13 +3679,15 @@ mod tests {
     #[test]
     fn no_clear_sky_image_is_an_error_that_says_so() {
         let dir = tempfile::tempdir().unwrap();
-        image::GrayImage::new(2, 2)
-            .save(dir.path().join("a.png"))
-            .unwrap();
+        for name in ["a.png", "b.png", "c.png"] {
+            image::GrayImage::new(2, 2)
+                .save(dir.path().join(name))
+                .unwrap();
+        }
         let csv = "file,time,clear_sky,luminance_cd_m2\n\
                    a.png,2024-03-20T10:00:00Z,false,100\n\
-                   a.png,2024-03-20T11:00:00Z,no,200\n\
-                   a.png,2024-03-20T12:00:00Z,,300\n";
+                   b.png,2024-03-20T11:00:00Z,no,200\n\
+                   c.png,2024-03-20T12:00:00Z,,300\n";
         let index =
             SeriesIndex::parse(csv, Path::new("idx.csv"), dir.path(), &|p| p.is_file()).unwrap();
         let options = LambertianOptions::new(Profile::Luminance);
@@ -3686,7 +3705,7 @@ mod tests {
         // By visibility: none at 10 km or more.
         let csv = "file,time,visibility_m,luminance_cd_m2\n\
                    a.png,2024-03-20T10:00:00Z,800,100\n\
-                   a.png,2024-03-20T11:00:00Z,9999,200\n";
+                   b.png,2024-03-20T11:00:00Z,9999,200\n";
         let index =
             SeriesIndex::parse(csv, Path::new("v.csv"), dir.path(), &|p| p.is_file()).unwrap();
         let e = lambertian_map(&index, 2, 2, &options, &mut |_, _, _| {})

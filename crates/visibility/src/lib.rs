@@ -100,7 +100,7 @@ pub use lambertian_profiles::{
 };
 pub use series::{
     read_luminance, read_luminance_levels, ImageError, IndexColumns, LuminanceImage,
-    LuminanceImage16, LuminanceLevels, SeriesError, SeriesIndex, SeriesRow, SkippedRow,
+    LuminanceImage16, LuminanceLevels, RowNote, SeriesError, SeriesIndex, SeriesRow,
 };
 pub use sky::{
     krochmann_zenith_luminance_cd_m2, luminance_relative_to_zenith, perez_relative_luminance,

@@ -10,10 +10,16 @@
 //! "not known". Fields may be quoted (RFC 4180); blank lines and lines starting with `#` are
 //! skipped.
 //!
-//! **Bad rows are skipped, never fatal**: a row whose file is missing, whose time or number
-//! is invalid, or (later, when it is decoded) whose image is unreadable or of the wrong size,
-//! becomes a [`SkippedRow`] naming its line and the reason, and the rest of the series is
-//! used. Only an unreadable index, or a header without `file` and `time`, is an error.
+//! **Bad rows are skipped, never fatal**: a row whose file is empty or missing, whose time is
+//! invalid, whose number of fields is not the header's, that names the same file as an
+//! earlier row, or (later, when it is decoded) whose image is unreadable or of the wrong size,
+//! becomes a [`RowNote`] in [`SeriesIndex::skipped`] naming its line and the reason, and the
+//! rest of the series is used. **A bad optional value is not a bad image**: a `visibility_m`,
+//! `luminance_cd_m2` or `clear_sky` that cannot be read is taken as "not known" and noted in
+//! [`SeriesIndex::notes`], and the image is still used (a bad ground truth must not stop an
+//! image being estimated); so is a time already taken by an earlier row. Only an unreadable
+//! index, a header without `file` and `time`, or an index without a single data row, is an
+//! error.
 //!
 //! **Images** ([`read_luminance`]): PNG, JPEG or TIFF, 8- or 16-bit (or float), grey or
 //! colour, decoded one at a time into a [`LuminanceImage`]: one `f32` per pixel, the code
@@ -26,6 +32,7 @@
 //! read as the luma it codes (BT.601 weights 0.299, 0.587, 0.114), which is half the
 //! decoding.
 
+use std::collections::HashMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -33,7 +40,7 @@ use chrono::{DateTime, FixedOffset};
 
 use crate::time::parse_time;
 
-/// The fatal errors of reading an index (bad rows are not errors: see [`SkippedRow`]).
+/// The fatal errors of reading an index (bad rows are not errors: see [`RowNote`]).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SeriesError {
     /// The index file cannot be read.
@@ -121,18 +128,18 @@ pub struct SeriesRow {
     pub clear_sky: Option<bool>,
 }
 
-/// A row left out of the series, and why.
+/// A problem with one row of an index: why it was left out, or what of it was not used.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct SkippedRow {
+pub struct RowNote {
     /// Line number in the index, from 1.
     pub line: usize,
     /// The `file` field, as far as it could be read (may be empty).
     pub file: String,
-    /// Why the row was skipped.
+    /// What is wrong.
     pub reason: String,
 }
 
-impl fmt::Display for SkippedRow {
+impl fmt::Display for RowNote {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.file.is_empty() {
             write!(f, "line {}: {}", self.line, self.reason)
@@ -154,7 +161,10 @@ pub struct SeriesIndex {
     /// Usable rows.
     pub rows: Vec<SeriesRow>,
     /// Rows skipped while parsing (bad fields, missing files), in line order.
-    pub skipped: Vec<SkippedRow>,
+    pub skipped: Vec<RowNote>,
+    /// Rows used with a problem (an optional value taken as unknown, a repeated time), in
+    /// line order.
+    pub notes: Vec<RowNote>,
 }
 
 impl SeriesIndex {
@@ -175,15 +185,18 @@ impl SeriesIndex {
                 },
             });
         }
-        let bytes = std::fs::read(index).map_err(|e| SeriesError::Read {
-            path: index.to_path_buf(),
-            reason: e.to_string(),
-        })?;
-        let text = String::from_utf8(bytes).map_err(|e| SeriesError::Read {
-            path: index.to_path_buf(),
-            reason: format!("not UTF-8 text ({e})"),
-        })?;
-        Self::parse(&text, index, images_dir, &|p| p.is_file())
+        Self::parse(&read_text(index)?, index, images_dir, &|p| p.is_file())
+    }
+
+    /// Reads `index` for its times and values alone, without looking for its images (which
+    /// need not be on this machine): what scoring estimates against the ground truth needs.
+    /// `file` fields are taken relative to the index's folder.
+    ///
+    /// # Errors
+    /// As [`SeriesIndex::read`], but never [`SeriesError::ImagesDir`].
+    pub fn read_values(index: &Path) -> Result<Self, SeriesError> {
+        let folder = index.parent().unwrap_or(Path::new(""));
+        Self::parse(&read_text(index)?, index, folder, &|_| true)
     }
 
     /// Parses index text; `file_exists` decides whether a row's image is there (the file
@@ -263,12 +276,18 @@ impl SeriesIndex {
             },
             rows: Vec::new(),
             skipped: Vec::new(),
+            notes: Vec::new(),
         };
+        // The first line of each file and of each time, to name repeats.
+        let mut file_lines: HashMap<String, usize> = HashMap::new();
+        let mut time_lines: HashMap<DateTime<FixedOffset>, usize> = HashMap::new();
+        let mut data_lines = 0usize;
         for (line, raw) in lines {
+            data_lines += 1;
             let fields = match split_csv_line(raw) {
                 Ok(f) => f,
                 Err(reason) => {
-                    index.skipped.push(SkippedRow {
+                    index.skipped.push(RowNote {
                         line,
                         file: String::new(),
                         reason,
@@ -276,81 +295,147 @@ impl SeriesIndex {
                     continue;
                 }
             };
-            let field = |c: usize| fields.get(c).map(|s| s.trim()).unwrap_or("");
-            let file = field(file_col).to_string();
-            let row = parse_row(
-                &fields,
-                line,
-                &file,
-                images_dir,
-                time_col,
-                visibility_col,
-                luminance_col,
-                clear_col,
-                file_exists,
-            );
-            match row {
-                Ok(row) => index.rows.push(row),
-                Err(reason) => index.skipped.push(SkippedRow { line, file, reason }),
+            let file = fields
+                .get(file_col)
+                .map(|s| s.trim())
+                .unwrap_or("")
+                .to_string();
+            if fields.len() != names.len() {
+                index.skipped.push(RowNote {
+                    line,
+                    file,
+                    reason: format!(
+                        "has {} fields where the header has {}",
+                        fields.len(),
+                        names.len()
+                    ),
+                });
+                continue;
             }
+            let columns = RowColumns {
+                time: time_col,
+                visibility_m: visibility_col,
+                luminance_cd_m2: luminance_col,
+                clear_sky: clear_col,
+            };
+            match parse_row(&fields, line, &file, images_dir, columns, file_exists) {
+                Ok(_) if file_lines.contains_key(&file) => {
+                    let first = file_lines[&file];
+                    index.skipped.push(RowNote {
+                        line,
+                        reason: format!("names the same file as line {first}"),
+                        file,
+                    });
+                }
+                Ok((row, bad_values)) => {
+                    file_lines.insert(file.clone(), line);
+                    if let Some(&first) = time_lines.get(&row.time) {
+                        index.notes.push(RowNote {
+                            line,
+                            file: file.clone(),
+                            reason: format!("has the same time as line {first}"),
+                        });
+                    } else {
+                        time_lines.insert(row.time, line);
+                    }
+                    index
+                        .notes
+                        .extend(bad_values.into_iter().map(|reason| RowNote {
+                            line,
+                            file: file.clone(),
+                            reason: format!("{reason}: taken as not known"),
+                        }));
+                    index.rows.push(row);
+                }
+                Err(reason) => index.skipped.push(RowNote { line, file, reason }),
+            }
+        }
+        if data_lines == 0 {
+            return Err(header_error(
+                header_line,
+                "the index has a header but no rows: there is no image to use".into(),
+            ));
         }
         Ok(index)
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// An index file's text.
+fn read_text(index: &Path) -> Result<String, SeriesError> {
+    let bytes = std::fs::read(index).map_err(|e| SeriesError::Read {
+        path: index.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    String::from_utf8(bytes).map_err(|e| SeriesError::Read {
+        path: index.to_path_buf(),
+        reason: format!("not UTF-8 text ({e})"),
+    })
+}
+
+/// Where a row's fields are, after `file`.
+#[derive(Clone, Copy)]
+struct RowColumns {
+    time: usize,
+    visibility_m: Option<usize>,
+    luminance_cd_m2: Option<usize>,
+    clear_sky: Option<usize>,
+}
+
+/// A row's usable fields, and the reasons of the optional values it could not read (each then
+/// `None`); an `Err` is why the whole row cannot be used.
 fn parse_row(
     fields: &[String],
     line: usize,
     file: &str,
     images_dir: &Path,
-    time_col: usize,
-    visibility_col: Option<usize>,
-    luminance_col: Option<usize>,
-    clear_col: Option<usize>,
+    columns: RowColumns,
     file_exists: &dyn Fn(&Path) -> bool,
-) -> Result<SeriesRow, String> {
+) -> Result<(SeriesRow, Vec<String>), String> {
     let field = |c: usize| fields.get(c).map(|s| s.trim()).unwrap_or("");
     if file.is_empty() {
         return Err("empty 'file' field".into());
     }
-    let time_text = field(time_col);
+    let time_text = field(columns.time);
     if time_text.is_empty() {
         return Err("empty 'time' field".into());
     }
     let time = parse_time(time_text).map_err(|e| format!("column 'time': {e}"))?;
-    let number = |col: Option<usize>, name: &str, min_exclusive: bool| match col {
-        None => Ok(None),
-        Some(c) => {
-            let text = field(c);
-            if text.is_empty() {
-                return Ok(None);
-            }
-            let v: f64 = text
-                .parse()
-                .map_err(|_| format!("column '{name}': '{text}' is not a number"))?;
-            let ok = v.is_finite() && if min_exclusive { v > 0.0 } else { v >= 0.0 };
-            if !ok {
-                return Err(format!(
-                    "column '{name}': {text} is out of range (expected a finite number {})",
-                    if min_exclusive { "> 0" } else { "≥ 0" }
-                ));
-            }
-            Ok(Some(v))
-        }
-    };
-    let visibility_m = number(visibility_col, "visibility_m", true)?;
-    let luminance_cd_m2 = number(luminance_col, "luminance_cd_m2", false)?;
-    let clear_sky = match clear_col {
-        None => None,
-        Some(c) => parse_flag(field(c))
-            .map_err(|t| format!("column 'clear_sky': '{t}' is not true/false, yes/no or 1/0"))?,
-    };
     let path = images_dir.join(file);
     if !file_exists(&path) {
         return Err(format!("image '{}' not found", path.display()));
     }
-    Ok(SeriesRow {
+    let mut bad_values = Vec::new();
+    let mut number = |col: Option<usize>, name: &str, min_exclusive: bool| -> Option<f64> {
+        let text = field(col?);
+        if text.is_empty() {
+            return None;
+        }
+        let Ok(v) = text.parse::<f64>() else {
+            bad_values.push(format!("column '{name}': '{text}' is not a number"));
+            return None;
+        };
+        let ok = v.is_finite() && if min_exclusive { v > 0.0 } else { v >= 0.0 };
+        if !ok {
+            bad_values.push(format!(
+                "column '{name}': {text} is out of range (expected a finite number {})",
+                if min_exclusive { "> 0" } else { "≥ 0" }
+            ));
+            return None;
+        }
+        Some(v)
+    };
+    let visibility_m = number(columns.visibility_m, "visibility_m", true);
+    let luminance_cd_m2 = number(columns.luminance_cd_m2, "luminance_cd_m2", false);
+    let clear_sky = columns.clear_sky.and_then(|c| match parse_flag(field(c)) {
+        Ok(flag) => flag,
+        Err(t) => {
+            bad_values.push(format!(
+                "column 'clear_sky': '{t}' is not true/false, yes/no or 1/0"
+            ));
+            None
+        }
+    });
+    let row = SeriesRow {
         line,
         file: file.to_string(),
         path,
@@ -358,7 +443,8 @@ fn parse_row(
         visibility_m,
         luminance_cd_m2,
         clear_sky,
-    })
+    };
+    Ok((row, bad_values))
 }
 
 fn parse_flag(text: &str) -> Result<Option<bool>, String> {
@@ -855,7 +941,8 @@ garbage-time,cam1,g.png,1,1
                 clear_sky: true
             }
         );
-        assert_eq!(index.rows.len(), 2);
+        // Lines 8–10 have bad optional values: used, with the value unknown and a note.
+        assert_eq!(index.rows.len(), 5);
         assert_eq!(index.rows[0].line, 3);
         assert_eq!(index.rows[0].clear_sky, Some(true));
         assert_eq!(index.rows[0].visibility_m, Some(25000.0));
@@ -864,25 +951,74 @@ garbage-time,cam1,g.png,1,1
         assert_eq!(index.rows[1].clear_sky, Some(false));
         assert_eq!(index.rows[1].visibility_m, None);
         assert_eq!(index.rows[1].time.offset().local_minus_utc(), 3600);
+        let used: Vec<(usize, Option<bool>, Option<f64>)> = index.rows[2..]
+            .iter()
+            .map(|r| (r.line, r.clear_sky, r.visibility_m))
+            .collect();
+        assert_eq!(
+            used,
+            [
+                (8, None, Some(20000.0)),
+                (9, Some(true), None),
+                (10, Some(true), None)
+            ]
+        );
         let lines: Vec<usize> = index.skipped.iter().map(|s| s.line).collect();
-        assert_eq!(lines, [5, 7, 8, 9, 10, 11, 12, 13]);
-        let reason = |line: usize| {
-            index
-                .skipped
-                .iter()
-                .find(|s| s.line == line)
-                .unwrap()
-                .to_string()
+        assert_eq!(lines, [5, 7, 11, 12, 13]);
+        let reason = |notes: &[RowNote], line: usize| {
+            notes.iter().find(|s| s.line == line).unwrap().to_string()
         };
-        assert!(reason(5).contains("no UTC offset"), "{}", reason(5));
-        assert!(reason(7).contains("not found"), "{}", reason(7));
-        assert!(reason(8).contains("clear_sky") && reason(8).contains("maybe"));
-        assert!(reason(9).contains("visibility_m") && reason(9).contains("-3"));
-        assert!(reason(10).contains("'lots' is not a number"));
-        assert!(reason(11).contains("garbage-time"), "{}", reason(11));
-        assert!(reason(12).contains("empty 'file'"));
-        assert!(reason(13).contains("unterminated"));
-        assert!(reason(7).starts_with("line 7 (missing.png): "));
+        let skipped = |line| reason(&index.skipped, line);
+        let noted = |line| reason(&index.notes, line);
+        assert!(skipped(5).contains("no UTC offset"), "{}", skipped(5));
+        assert!(skipped(7).contains("not found"), "{}", skipped(7));
+        assert!(noted(8).contains("clear_sky") && noted(8).contains("maybe"));
+        assert!(noted(9).contains("visibility_m") && noted(9).contains("-3"));
+        assert!(noted(10).contains("'lots' is not a number: taken as not known"));
+        assert!(skipped(11).contains("garbage-time"), "{}", skipped(11));
+        assert!(skipped(12).contains("empty 'file'"));
+        assert!(skipped(13).contains("unterminated"));
+        assert!(skipped(7).starts_with("line 7 (missing.png): "));
+        assert_eq!(index.notes.len(), 3);
+    }
+
+    #[test]
+    fn issue15_repeated_and_short_rows_are_named() {
+        let text = "\
+file,time,visibility_m
+a.png,2024-03-01T10:00:00Z,100
+b.png,2024-03-01T10:00:00Z,200
+a.png,2024-03-01T10:30:00Z,300
+c.png,2024-03-01T10:45:00Z
+d.png,2024-03-01T11:00:00Z,400,extra
+e.png,2024-03-01T11:15:00Z,
+";
+        let index = parse(text, &["a.png", "b.png", "c.png", "d.png", "e.png"]);
+        let files: Vec<&str> = index.rows.iter().map(|r| r.file.as_str()).collect();
+        assert_eq!(files, ["a.png", "b.png", "e.png"]);
+        let skipped: Vec<String> = index.skipped.iter().map(|s| s.to_string()).collect();
+        assert_eq!(
+            skipped,
+            [
+                "line 4 (a.png): names the same file as line 2",
+                "line 5 (c.png): has 2 fields where the header has 3",
+                "line 6 (d.png): has 4 fields where the header has 3",
+            ]
+        );
+        let notes: Vec<String> = index.notes.iter().map(|s| s.to_string()).collect();
+        assert_eq!(notes, ["line 3 (b.png): has the same time as line 2"]);
+        let header_only = SeriesIndex::parse(
+            "# made by hand\nfile,time\n\n",
+            Path::new("i.csv"),
+            Path::new("."),
+            &|_| true,
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(
+            header_only,
+            "index 'i.csv' line 2: the index has a header but no rows: there is no image to use"
+        );
     }
 
     #[test]
