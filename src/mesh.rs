@@ -236,10 +236,6 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
                 .map_err(Failure::bad_input)?;
         mesh.append(&buildings);
         objects.extend(infos);
-        skipped.extend(footprints.skipped.iter().map(|s| FeatureNote {
-            feature_id: s.fid.map_or_else(|| "?".into(), |f| format!("fid {f}")),
-            reason: s.reason.clone(),
-        }));
         let note = |(feature_id, reason): &(String, String)| FeatureNote {
             feature_id: feature_id.clone(),
             reason: reason.clone(),

@@ -57,7 +57,7 @@ fn issue4_mesh_fixture_site() {
         .as_array()
         .unwrap()
         .iter()
-        .all(|r| r["feature_id"].as_str().unwrap().starts_with("BATIMENT")));
+        .all(|r| r["feature_id"].as_str().unwrap().starts_with("ID BATIMENT")));
     assert!(summary["command"].as_str().unwrap().contains("mesh"));
     assert_eq!(summary["inputs"].as_array().unwrap().len(), 3);
     assert_eq!(summary["files"].as_array().unwrap().len(), 4);

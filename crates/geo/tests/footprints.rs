@@ -337,3 +337,100 @@ fn declared_id_field_receives_the_feature_id() {
     );
     assert_eq!(set.features[0].attribute("HAUTEUR"), Some(&AttrValue::Null));
 }
+
+/// Issue 15, points 11–13, as GDAL's GeoJSON driver reads them: the open ring is kept open by
+/// GDAL (with a warning) and closed here, the bow-tie and the hole outside its shell are made
+/// valid, the null geometry is skipped ("no geometry") even with a window, whose spatial filter
+/// drops it, and every feature is named by its `ID` attribute and fid.
+#[test]
+fn issue15_repairs_and_skips_of_a_geojson_layer_are_named_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("buildings.geojson");
+    let square = |x: f64| {
+        format!(
+            "[[{x},{Y}],[{},{Y}],[{},{}],[{x},{}],[{x},{Y}]]",
+            x + 10.0,
+            x + 10.0,
+            Y + 10.0,
+            Y + 10.0
+        )
+    };
+    let features = [
+        (
+            10,
+            format!(r#"{{"type":"Polygon","coordinates":[{}]}}"#, square(X)),
+        ),
+        (
+            11,
+            format!(
+                r#"{{"type":"Polygon","coordinates":[[[{x},{Y}],[{x1},{y1}],[{x1},{Y}],[{x},{y1}],[{x},{Y}]]]}}"#,
+                x = X + 20.0,
+                x1 = X + 30.0,
+                y1 = Y + 10.0
+            ),
+        ),
+        (
+            12,
+            format!(
+                r#"{{"type":"Polygon","coordinates":[[[{x},{Y}],[{x1},{Y}],[{x1},{y1}],[{x},{y1}]]]}}"#,
+                x = X + 40.0,
+                x1 = X + 50.0,
+                y1 = Y + 10.0
+            ),
+        ),
+        (
+            13,
+            format!(
+                r#"{{"type":"Polygon","coordinates":[{},[[{x},{Y}],[{x1},{Y}],[{x1},{y1}],[{x},{y1}],[{x},{Y}]]]}}"#,
+                square(X + 60.0),
+                x = X + 80.0,
+                x1 = X + 82.0,
+                y1 = Y + 2.0
+            ),
+        ),
+        (14, "null".to_string()),
+    ];
+    let body: Vec<String> = features
+        .iter()
+        .map(|(id, g)| format!(r#"{{"type":"Feature","properties":{{"ID":{id}}},"geometry":{g}}}"#))
+        .collect();
+    std::fs::write(
+        &path,
+        format!(
+            r#"{{"type":"FeatureCollection","crs":{{"type":"name","properties":{{"name":"urn:ogc:def:crs:EPSG::2154"}}}},"features":[{}]}}"#,
+            body.join(",")
+        ),
+    )
+    .unwrap();
+    let window = Bounds2::around(X + 50.0, Y, 200.0).unwrap();
+    for window in [None, Some(&window)] {
+        let set = read_footprints(&path, None, window, &l93()).unwrap();
+        assert_eq!(set.features.len() + set.skipped.len(), 5, "{window:?}");
+        let names: Vec<&str> = set.features.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "ID 10 (fid 0)",
+                "ID 11 (fid 1)",
+                "ID 12 (fid 2)",
+                "ID 13 (fid 3)"
+            ]
+        );
+        assert_eq!(set.skipped.len(), 1);
+        assert_eq!(set.skipped[0].name, "ID 14 (fid 4)");
+        assert_eq!(set.skipped[0].reason, "no geometry");
+        let repairs: Vec<&[String]> = set.features.iter().map(|f| &f.repairs[..]).collect();
+        assert!(repairs[0].is_empty());
+        assert!(
+            repairs[1].len() == 1 && repairs[1][0].contains("0.00 m² as stored → 50.00 m²"),
+            "{repairs:?}"
+        );
+        assert_eq!(repairs[2], ["closed 1 open ring(s) (first vertex ≠ last)"]);
+        assert!(
+            repairs[3].len() == 1 && repairs[3][0].contains("96.00 m² as stored → 104.00 m²"),
+            "{repairs:?}"
+        );
+        assert_eq!(set.features[1].polygons.len(), 2);
+        assert_eq!(set.features[3].polygons.len(), 2);
+    }
+}

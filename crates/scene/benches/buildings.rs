@@ -90,11 +90,13 @@ fn footprints() -> FootprintSet {
             let exterior = rings.next().unwrap();
             Footprint {
                 fid: Some(i as u64),
+                name: format!("fid {i}"),
                 attributes: vec![("HAUTEUR".into(), AttrValue::Real(9.0))],
                 polygons: vec![Polygon {
                     exterior,
                     holes: rings.collect(),
                 }],
+                repairs: vec![],
             }
         })
         .collect();

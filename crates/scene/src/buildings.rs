@@ -28,7 +28,10 @@
 //! * **Ids.** One object id per built feature, consecutive from [`BuildingOptions::first_id`],
 //!   in source order; one [`ObjectInfo`] each.
 //!
-//! # Repairs (each reported with the feature id)
+//! # Repairs (each reported with the feature's name, [`Footprint::name`])
+//! * those made while reading ([`Footprint::repairs`]: open rings closed, invalid geometries —
+//!   bow-ties, holes outside their shell — made valid by GEOS, see [`sitecast_geo::footprints`])
+//!   are reported first;
 //! * a repeated closing vertex, repeated consecutive vertices (within 1 mm) and collinear
 //!   vertices (within 1 mm of the line through their neighbours, which also removes zero-width
 //!   spikes) are removed;
@@ -39,7 +42,8 @@
 //! * a ring touching itself (a vertex on its own edge, a pinch) is kept; rings of one feature
 //!   crossing each other are meshed as the union of the parts minus their holes;
 //! * a ring crossing itself (bow-tie) has no well-defined inside: skipped ("self-intersecting
-//!   ring");
+//!   ring"); [`sitecast_geo::read_footprints`] has made such rings valid already when GDAL has
+//!   GEOS;
 //! * a non-finite x or y anywhere: skipped; missing or unusable heights: next source (counted in
 //!   [`BuildingReport::height_source_counts`]).
 //!
@@ -151,14 +155,20 @@ impl Default for BuildingOptions {
     }
 }
 
-/// What [`extrude_buildings`] did, feature by feature.
+/// What [`extrude_buildings`] did, feature by feature: `read = built + skipped.len()`, and the
+/// repaired features are among the built ones.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct BuildingReport {
+    /// Features read: those of [`FootprintSet::features`] and [`FootprintSet::skipped`].
+    pub read: usize,
     /// Buildings built (= objects returned).
     pub built: usize,
-    /// `(feature id, what was repaired)`, one entry per repair.
+    /// Buildings built after at least one repair.
+    pub repaired_features: usize,
+    /// `(feature name, what was repaired)`, one entry per repair, built features only.
     pub repaired: Vec<(String, String)>,
-    /// `(feature id, why it was skipped)`.
+    /// `(feature name, why it was skipped)`: those skipped while reading
+    /// ([`FootprintSet::skipped`]) first, then those that could not be built.
     pub skipped: Vec<(String, String)>,
     /// `(source label, features whose height came from it)` for every source, in option order.
     pub height_source_counts: Vec<(String, usize)>,
@@ -184,13 +194,19 @@ pub fn extrude_buildings(
     let mut mesh = Mesh::default();
     let mut objects = Vec::new();
     let mut report = BuildingReport {
+        read: footprints.features.len() + footprints.skipped.len(),
+        skipped: footprints
+            .skipped
+            .iter()
+            .map(|s| (s.name.clone(), s.reason.clone()))
+            .collect(),
         height_source_counts: options.sources.iter().map(|s| (s.label(), 0)).collect(),
         ..Default::default()
     };
-    for (index, footprint) in footprints.features.iter().enumerate() {
+    for footprint in &footprints.features {
         let feature_id = feature_id(footprint, options.id_field.as_deref());
-        let name = feature_id.clone().unwrap_or_else(|| format!("#{index}"));
-        let mut repairs = Vec::new();
+        let name = footprint.name.clone();
+        let mut repairs = footprint.repairs.clone();
         let built = match build(footprint, dtm, options, &mut repairs) {
             Ok(b) => b,
             Err(reason) => {
@@ -199,6 +215,7 @@ pub fn extrude_buildings(
                 continue;
             }
         };
+        report.repaired_features += usize::from(!repairs.is_empty());
         report
             .repaired
             .extend(repairs.into_iter().map(|r| (name.clone(), r)));
@@ -221,9 +238,10 @@ pub fn extrude_buildings(
     }
     report.built = objects.len();
     tracing::info!(
-        "{source_name}: {} buildings, {} repairs, {} skipped",
+        "{source_name}: {} footprints read: {} built ({} after a repair), {} skipped",
+        report.read,
         report.built,
-        report.repaired.len(),
+        report.repaired_features,
         report.skipped.len()
     );
     Ok((mesh, objects, report))

@@ -6,7 +6,7 @@ use std::path::Path;
 use nalgebra::{Point3, Vector3};
 use sitecast_geo::{
     read_footprints, AttrValue, Crs, Dtm, DtmReadOptions, Footprint, FootprintSet, LocalFrame,
-    Polygon,
+    Polygon, SkippedFeature,
 };
 use sitecast_scene::buildings::{
     extrude_buildings, is_closed, volume, BaseHeight, BuildingOptions, BuildingReport, HeightSource,
@@ -50,6 +50,7 @@ fn rect(x: f64, y: f64, w: f64, h: f64) -> Vec<[f64; 2]> {
 fn feature(id: &str, polygons: Vec<Polygon>, hauteur: Option<f64>) -> Footprint {
     Footprint {
         fid: None,
+        name: id.into(),
         attributes: vec![
             ("ID".into(), AttrValue::Text(id.into())),
             (
@@ -58,6 +59,7 @@ fn feature(id: &str, polygons: Vec<Polygon>, hauteur: Option<f64>) -> Footprint 
             ),
         ],
         polygons,
+        repairs: vec![],
     }
 }
 
@@ -332,6 +334,8 @@ fn messy_footprints_are_repaired_or_skipped_with_reasons() {
     assert_eq!(reason("outside"), "no DTM under footprint");
     assert_eq!(reason("empty"), "empty geometry");
     assert_eq!(report.skipped.len(), 6);
+    assert_eq!((report.read, report.built), (10, 4));
+    assert_eq!(report.repaired_features, 2, "{report:?}");
     let built: Vec<_> = objects
         .iter()
         .map(|o| o.feature_id.clone().unwrap())
@@ -354,6 +358,53 @@ fn messy_footprints_are_repaired_or_skipped_with_reasons() {
         .any(|r| r.contains("touches itself")));
     assert!((objects[2].footprint_area_m2.unwrap() - 50.0).abs() < 1e-9);
     assert_solids(&mesh, &objects, 1e-6);
+}
+
+/// Issue 15, point 12: the features skipped and repaired while reading are counted with those
+/// of the extrusion, once each: read = built + skipped, the repaired among the built.
+#[test]
+fn issue15_reading_repairs_and_skips_are_counted_once() {
+    let square = |dx: f64| simple(ring(&rect(dx, 0.0, 10.0, 8.0), 110.0));
+    let mut reopened = feature("reopened", square(0.0), None);
+    reopened.repairs = vec!["closed 1 open ring(s) (first vertex ≠ last)".into()];
+    let mut footprints = set(vec![
+        reopened,
+        feature("plain", square(20.0), None),
+        feature(
+            "flat",
+            simple(ring(&[[0.0, 0.0], [5.0, 0.0], [9.0, 0.0]], 110.0)),
+            None,
+        ),
+    ]);
+    footprints.skipped = vec![SkippedFeature {
+        fid: Some(7),
+        name: "ID null-one (fid 7)".into(),
+        reason: "no geometry".into(),
+    }];
+    let (_, _, report) = extrude_buildings(
+        &footprints,
+        "test.gpkg",
+        &plane_dtm(),
+        &LocalFrame::at(Point3::new(X0, Y0, 100.0)),
+        &BuildingOptions::default(),
+    )
+    .unwrap();
+    assert_eq!((report.read, report.built), (4, 2));
+    assert_eq!(
+        report.skipped,
+        [
+            ("ID null-one (fid 7)".into(), "no geometry".into()),
+            ("flat".into(), "zero-area or sliver footprint".into())
+        ]
+    );
+    assert_eq!(report.repaired_features, 1);
+    assert_eq!(
+        report.repaired,
+        [(
+            "reopened".into(),
+            "closed 1 open ring(s) (first vertex ≠ last)".into()
+        )]
+    );
 }
 
 #[test]
@@ -417,7 +468,7 @@ fn fixture_site_is_fully_built() {
         report
             .repaired
             .iter()
-            .any(|(i, w)| i == id && w.contains(what))
+            .any(|(i, w)| i.starts_with(&format!("ID {id} (fid ")) && w.contains(what))
     };
     let mut excess_sum = 0.0;
     for (o, t) in objects.iter().zip(truths) {
