@@ -17,7 +17,9 @@ use sitecast_camera::CameraFile;
 use sitecast_geo::dtm::RejectedCells;
 use sitecast_geo::{read_footprints, Bounds2, Crs, Dtm, DtmReadOptions, LocalFrame, Transformer};
 use sitecast_output::OutputSet;
-use sitecast_scene::buildings::{extrude_buildings, BaseHeight, BuildingOptions, HeightSource};
+use sitecast_scene::buildings::{
+    extrude_buildings, BaseHeight, BuildingOptions, BuildingReport, HeightSource,
+};
 use sitecast_scene::error::SceneError;
 use sitecast_scene::io::{
     read_added_mesh, write_glb, write_obj, write_objects_csv, write_scene_json, FeatureNote,
@@ -139,6 +141,7 @@ struct Viewpoint {
 
 pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
     check_numbers(&args)?;
+    check_out(&args.out)?;
     let sources = height_sources(&args);
     let (crs, viewpoint) = site_crs_and_camera(&args)?;
     let crs_text = crs
@@ -214,6 +217,7 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
 
     let mut repaired: Vec<FeatureNote> = Vec::new();
     let mut skipped: Vec<FeatureNote> = Vec::new();
+    let mut footprint_counts = None;
     let mut details = Map::new();
     details.insert("dtm".into(), dtm_json(&dtm, &args.dtm));
     details.insert("terrain".into(), terrain_json(&terrain));
@@ -236,12 +240,11 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
                 .map_err(Failure::bad_input)?;
         mesh.append(&buildings);
         objects.extend(infos);
-        let note = |(feature_id, reason): &(String, String)| FeatureNote {
-            feature_id: feature_id.clone(),
+        skipped.extend(report.skipped.iter().map(|(name, reason)| FeatureNote {
+            feature_id: name.clone(),
             reason: reason.clone(),
-        };
-        skipped.extend(report.skipped.iter().map(note));
-        repaired.extend(report.repaired.iter().map(note));
+        }));
+        repaired = notes_per_feature(&report.repaired);
         let counts: Map<String, Value> = report
             .height_source_counts
             .iter()
@@ -252,11 +255,14 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
             json!({
                 "source": source_name,
                 "layer": footprints.layer,
-                "read": footprints.features.len(),
+                "read": report.read,
                 "built": report.built,
+                "repaired": report.repaired_features,
+                "skipped": report.skipped.len(),
                 "height_source_counts": counts,
             }),
         );
+        footprint_counts = Some(report);
     }
 
     bar.set_message("adding meshes");
@@ -303,13 +309,66 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
     write_staged(&mut set, SCENE_JSON, |p| write_scene_json(p, &summary))?;
     set.commit().map_err(Failure::failed)?;
     bar.finish_and_clear();
-    print_summary(
-        &summary,
-        &terrain,
-        (dtm.rejected_cells(), args.plausible_heights),
-        &args.out,
-    );
+    if !ui.is_quiet() {
+        print_summary(
+            &summary,
+            &terrain,
+            (dtm.rejected_cells(), args.plausible_heights),
+            footprint_counts.as_ref(),
+            &args.out,
+        );
+    }
     Ok(())
+}
+
+/// Refuses an --out that cannot hold the scene — a file, a path through a file, a folder where
+/// one of the scene's files goes — before anything is read, naming the path (it was "File
+/// exists" with exit 1 once the scene was built).
+fn check_out(out: &Path) -> Result<(), Failure> {
+    let file = out
+        .ancestors()
+        .find(|p| !p.as_os_str().is_empty() && std::fs::metadata(p).is_ok_and(|m| !m.is_dir()));
+    if let Some(file) = file {
+        let what = if file == out {
+            String::new()
+        } else {
+            format!(": '{}' in its path", file.display())
+        };
+        return Err(Failure::usage(format!(
+            "--out '{}'{what} is a file, not a folder; give a folder for the scene",
+            out.display()
+        )));
+    }
+    for name in [SCENE_GLB, SCENE_OBJ, OBJECTS_CSV, SCENE_JSON] {
+        let path = out.join(name);
+        if path.is_dir() {
+            return Err(Failure::usage(format!(
+                "--out '{}': '{}' is a folder where the scene's {name} goes; move it away",
+                out.display(),
+                path.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// One note per feature: its repairs, in order, joined by "; " (`repairs` holds a feature's
+/// repairs one after another).
+fn notes_per_feature(repairs: &[(String, String)]) -> Vec<FeatureNote> {
+    let mut notes: Vec<FeatureNote> = Vec::new();
+    for (name, what) in repairs {
+        match notes.last_mut() {
+            Some(note) if &note.feature_id == name => {
+                note.reason.push_str("; ");
+                note.reason.push_str(what);
+            }
+            _ => notes.push(FeatureNote {
+                feature_id: name.clone(),
+                reason: what.clone(),
+            }),
+        }
+    }
+    notes
 }
 
 /// Rejects non-finite and out-of-range numbers before anything is read.
@@ -502,11 +561,12 @@ fn inputs(args: &MeshArgs) -> Vec<String> {
 }
 
 /// `rejected`: the DTM cells read as nodata for want of a usable height, and the plausible
-/// range used.
+/// range used; `footprints`: what became of the footprints, with --buildings.
 fn print_summary(
     summary: &SceneSummary,
     terrain: &TerrainReport,
     rejected: (RejectedCells, [f64; 2]),
+    footprints: Option<&BuildingReport>,
     out: &Path,
 ) {
     let s = &summary.simplification;
@@ -535,12 +595,18 @@ fn print_summary(
         );
     }
     let o = &summary.objects;
+    let footprints = footprints.map_or_else(String::new, |r| {
+        format!(
+            "; {} footprints read: {} built ({} after a repair), {} skipped",
+            r.read,
+            r.built,
+            r.repaired_features,
+            r.skipped.len()
+        )
+    });
     println!(
-        "objects    {} buildings, {} added; {} features repaired, {} skipped",
-        o.buildings,
-        o.added,
-        summary.repaired.len(),
-        summary.skipped.len()
+        "objects    {} buildings, {} added{footprints}",
+        o.buildings, o.added
     );
     for (what, notes) in [
         ("skipped", &summary.skipped),

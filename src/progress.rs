@@ -15,6 +15,11 @@ impl Ui {
         Ui { quiet }
     }
 
+    /// True with `-q`: a command prints no summary on stdout either.
+    pub fn is_quiet(&self) -> bool {
+        self.quiet
+    }
+
     /// A spinner for a step of unknown length; call `finish_and_clear` when done. indicatif
     /// draws nothing when stderr is not a terminal, so logs and CI output stay clean.
     pub fn step(&self, message: &str) -> ProgressBar {

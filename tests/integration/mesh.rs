@@ -354,8 +354,9 @@ fn issue4_mesh_writes_its_files_together_or_not_at_all() {
     let before = contents(&out_dir);
     assert_eq!(before.len(), 4);
 
-    // A folder where scene.obj goes: the new scene (a smaller one) cannot be completed, and the
-    // previous scene stays whole, scene.glb included (it used to be replaced alone).
+    // A folder where scene.obj goes: the new scene (a smaller one) is refused before anything is
+    // built (issue 15, point 13: it was exit 1 once built), and the previous scene stays whole,
+    // scene.glb included (it used to be replaced alone).
     std::fs::remove_file(out_dir.join("scene.obj")).unwrap();
     std::fs::create_dir(out_dir.join("scene.obj")).unwrap();
     std::fs::write(out_dir.join("scene.obj").join("keep.txt"), "x").unwrap();
@@ -365,10 +366,10 @@ fn issue4_mesh_writes_its_files_together_or_not_at_all() {
         .cloned()
         .collect::<Vec<_>>();
     let out = mesh("250", &out_dir);
-    assert_eq!(out.status.code(), Some(1), "stderr: {}", stderr(&out));
+    assert_bad_input(&out);
     let message = stderr(&out);
     assert!(
-        message.contains("scene.obj") && message.contains("folder"),
+        message.contains("scene.obj") && message.contains("is a folder where"),
         "{message}"
     );
     assert_eq!(contents(&out_dir), old);
@@ -384,15 +385,218 @@ fn issue4_mesh_writes_its_files_together_or_not_at_all() {
         std::fs::read(other.join("scene.glb")).unwrap()
             != std::fs::read(out_dir.join("scene.glb")).unwrap()
     );
+}
 
-    // An output path that is a file: exit 1 naming it, nothing written, the file untouched.
+/// Issue 15, point 13: an --out that is a file (or a path through one) gave "File exists" (or
+/// "Not a directory") with exit 1, after the whole scene was built; it is bad input, exit 2,
+/// naming the path, with nothing written and the file untouched.
+#[test]
+fn issue15_an_output_path_through_a_file_is_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("file");
     std::fs::write(&file, "mine").unwrap();
-    let out = mesh("300", &file);
-    assert_eq!(out.status.code(), Some(1), "stderr: {}", stderr(&out));
-    assert!(stderr(&out).contains("file"), "{}", stderr(&out));
-    assert_eq!(std::fs::read(&file).unwrap(), b"mine");
-    assert_eq!(listing(dir.path()), ["file", "other", "scene"]);
+    for (out_dir, named) in [
+        (file.clone(), "file' is a file, not a folder"),
+        (file.join("scene"), "scene': 'FILE' in its path is a file"),
+    ] {
+        let out = sitecast!(
+            "mesh",
+            "--dtm",
+            site("dtm.tif"),
+            "--crs",
+            "EPSG:2154",
+            "--center",
+            "628000,6848000",
+            "--radius",
+            "300",
+            "--out",
+            &out_dir
+        );
+        assert_bad_input(&out);
+        let message = stderr(&out);
+        let named = named.replace("FILE", &file.display().to_string());
+        assert!(
+            message.contains(&named) && !message.contains("os error"),
+            "{named} not in: {message}"
+        );
+        assert_eq!(std::fs::read(&file).unwrap(), b"mine");
+        assert_eq!(listing(dir.path()), ["file"]);
+    }
+}
+
+/// Issue 15, points 11–13: a footprints layer (a GeoPackage written by ogr2ogr from GeoJSON)
+/// holding a valid square, a bow-tie, an open clockwise ring, a hole outside its shell, a null
+/// geometry and a building outside the window, with an `ID` attribute. The three invalid ones
+/// are repaired and built, each named `ID n (fid n)` with one note (the open ring's two
+/// repairs joined in it); the null geometry, which the
+/// GeoPackage's spatial index never returns, is skipped; read = built + skipped, the same in
+/// the log, on the console and in scene.json; `-q` prints no summary.
+#[test]
+fn issue15_footprints_are_repaired_skipped_and_counted_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (x, y) = (628_000.0, 6_848_000.0);
+    let ring = |pts: &[[f64; 2]]| {
+        let pts: Vec<String> = pts
+            .iter()
+            .map(|p| format!("[{},{}]", x + p[0], y + p[1]))
+            .collect();
+        format!("[{}]", pts.join(","))
+    };
+    let square = |x0: f64, y0: f64, w: f64| {
+        ring(&[
+            [x0, y0],
+            [x0 + w, y0],
+            [x0 + w, y0 + w],
+            [x0, y0 + w],
+            [x0, y0],
+        ])
+    };
+    let polygon = |rings: &[String]| {
+        format!(
+            r#"{{"type":"Polygon","coordinates":[{}]}}"#,
+            rings.join(",")
+        )
+    };
+    // Areas: 100 m²; two lobes of 25 m²; 100 m²; a 100 m² shell and its 4 m² "hole" outside.
+    let geometries = [
+        polygon(&[square(0.0, 0.0, 10.0)]),
+        polygon(&[ring(&[
+            [20.0, 0.0],
+            [30.0, 10.0],
+            [30.0, 0.0],
+            [20.0, 10.0],
+            [20.0, 0.0],
+        ])]),
+        polygon(&[ring(&[
+            [40.0, 0.0],
+            [40.0, 10.0],
+            [50.0, 10.0],
+            [50.0, 0.0],
+        ])]),
+        polygon(&[square(60.0, 0.0, 10.0), square(80.0, 0.0, 2.0)]),
+        "null".to_string(),
+        polygon(&[square(1000.0, 0.0, 10.0)]),
+    ];
+    let features: Vec<String> = geometries
+        .iter()
+        .zip(101..)
+        .map(|(g, id)| format!(r#"{{"type":"Feature","properties":{{"ID":{id}}},"geometry":{g}}}"#))
+        .collect();
+    let geojson = dir.path().join("buildings.geojson");
+    std::fs::write(
+        &geojson,
+        format!(
+            r#"{{"type":"FeatureCollection","crs":{{"type":"name","properties":{{"name":"urn:ogc:def:crs:EPSG::2154"}}}},"features":[{}]}}"#,
+            features.join(",")
+        ),
+    )
+    .unwrap();
+    let gpkg = dir.path().join("buildings.gpkg");
+    tool(
+        "ogr2ogr",
+        &[
+            "-f",
+            "GPKG",
+            gpkg.to_str().unwrap(),
+            geojson.to_str().unwrap(),
+        ],
+    );
+    let mesh = |out_dir: &Path, quiet: bool| {
+        let mut args: Vec<OsString> = [
+            "mesh",
+            "--dtm",
+            site("dtm.tif").to_str().unwrap(),
+            "--buildings",
+            gpkg.to_str().unwrap(),
+            "--crs",
+            "EPSG:2154",
+            "--center",
+            "628000,6848000",
+            "--radius",
+            "300",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ]
+        .map(OsString::from)
+        .to_vec();
+        if quiet {
+            args.push("-q".into());
+        }
+        run(&args.iter().map(OsString::as_os_str).collect::<Vec<_>>())
+    };
+    let scene = dir.path().join("scene");
+    let out = mesh(&scene, false);
+    assert_success(&out);
+    let counts = "5 footprints read: 4 built (3 after a repair), 1 skipped";
+    let (printed, log) = (stdout(&out), stderr(&out));
+    assert!(printed.contains(counts), "{printed}");
+    assert!(log.contains(counts), "{log}");
+    assert!(
+        printed.contains("skipped ID 105 (fid 5): no geometry"),
+        "{printed}"
+    );
+    for (name, what) in [
+        (
+            "ID 102 (fid 2)",
+            "Self-intersection at or near point 628025 6848005): area 0.00 m² as stored → 50.00 m² in 2 part(s)",
+        ),
+        (
+            "ID 103 (fid 3)",
+            "closed 1 open ring(s) (first vertex ≠ last); clockwise exterior rings reversed: 1",
+        ),
+        (
+            "ID 104 (fid 4)",
+            "Hole lies outside shell at or near point 628080 6848000): area 96.00 m² as stored → 104.00 m² in 2 part(s)",
+        ),
+    ] {
+        assert!(
+            printed.contains(&format!("repaired {name}: ")) && printed.contains(what),
+            "{name}: {what} not in {printed}"
+        );
+    }
+
+    let summary = json(&scene.join("scene.json"));
+    let b = &summary["buildings"];
+    assert_eq!(
+        serde_json::json!([b["read"], b["built"], b["repaired"], b["skipped"]]),
+        serde_json::json!([5, 4, 3, 1]),
+        "{b}"
+    );
+    assert_eq!(summary["objects"]["buildings"], 4);
+    // One entry per repaired feature, not per repair.
+    assert_eq!(summary["repaired"].as_array().unwrap().len(), 3);
+    assert_eq!(
+        summary["skipped"],
+        serde_json::json!([{"feature_id": "ID 105 (fid 5)", "reason": "no geometry"}])
+    );
+    // Footprint areas as built: the analytic ones, to f64 rounding of offsets of tens of metres
+    // (spade's triangles summed in footprint-relative f64: ~1e-12 m²).
+    let csv = std::fs::read_to_string(scene.join("objects.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (id, area) = (column("feature_id"), column("footprint_area_m2"));
+    let built: Vec<(String, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|row| row.split(',').collect::<Vec<_>>())
+        .filter(|row| row[id].starts_with("10"))
+        .map(|row| (row[id].to_string(), row[area].parse().unwrap()))
+        .collect();
+    let expected = [
+        ("101", 100.0),
+        ("102", 50.0),
+        ("103", 100.0),
+        ("104", 104.0),
+    ];
+    assert_eq!(built.len(), expected.len(), "{built:?}");
+    for ((got_id, got), (want_id, want)) in built.iter().zip(expected) {
+        assert_eq!(got_id, want_id);
+        assert!((got - want).abs() < 1e-9, "{got_id}: {got} m² vs {want} m²");
+    }
+
+    let quiet = mesh(&dir.path().join("quiet"), true);
+    assert_success(&quiet);
+    assert_eq!(stdout(&quiet), "", "-q prints no summary");
 }
 
 /// Issue 15, point 3: a centre outside the DTM (here 1.5 km east of its edge, the model's
