@@ -19,7 +19,9 @@ use sitecast_geo::{
     read_footprints, Bounds2, Crs, Dtm, DtmReadOptions, GeoError, LocalFrame, Transformer,
 };
 use sitecast_output::OutputSet;
-use sitecast_scene::buildings::{extrude_buildings, BaseHeight, BuildingOptions, HeightSource};
+use sitecast_scene::buildings::{
+    extrude_buildings, BaseHeight, BuildingOptions, BuildingReport, HeightSource,
+};
 use sitecast_scene::error::SceneError;
 use sitecast_scene::io::{
     read_added_mesh, write_glb, write_obj, write_objects_csv, write_scene_json, FeatureNote,
@@ -29,7 +31,7 @@ use sitecast_scene::mesh::{Mesh, ObjectInfo, ObjectKind, Scene, FIRST_OBJECT_ID,
 use sitecast_scene::terrain::{terrain_mesh, TerrainOptions, TerrainReport, ViewDependence};
 
 use crate::failure::Failure;
-use crate::progress::Ui;
+use crate::progress::{summary, Ui};
 
 /// Pixel error bound of the view-dependent simplification when a camera is given without
 /// --max-pixel-error: half a pixel, below what a depth map at the camera's resolution shows.
@@ -146,6 +148,7 @@ struct Viewpoint {
 
 pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
     check_added_meshes(&args)?;
+    check_out(&args.out)?;
     let sources = height_sources(&args);
     let (crs, viewpoint) = site_crs_and_camera(&args)?;
     let crs_text = crs
@@ -243,6 +246,7 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
 
     let mut repaired: Vec<FeatureNote> = Vec::new();
     let mut skipped: Vec<FeatureNote> = Vec::new();
+    let mut footprint_counts = None;
     let mut details = Map::new();
     details.insert("dtm".into(), dtm_json(&dtm, &args.dtm));
     details.insert("terrain".into(), terrain_json(&terrain));
@@ -265,16 +269,11 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
                 .map_err(Failure::bad_input)?;
         mesh.append(&buildings);
         objects.extend(infos);
-        skipped.extend(footprints.skipped.iter().map(|s| FeatureNote {
-            feature_id: s.fid.map_or_else(|| "?".into(), |f| format!("fid {f}")),
-            reason: s.reason.clone(),
-        }));
-        let note = |(feature_id, reason): &(String, String)| FeatureNote {
-            feature_id: feature_id.clone(),
+        skipped.extend(report.skipped.iter().map(|(name, reason)| FeatureNote {
+            feature_id: name.clone(),
             reason: reason.clone(),
-        };
-        skipped.extend(report.skipped.iter().map(note));
-        repaired.extend(report.repaired.iter().map(note));
+        }));
+        repaired = notes_per_feature(&report.repaired);
         let counts: Map<String, Value> = report
             .height_source_counts
             .iter()
@@ -285,11 +284,14 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
             json!({
                 "source": source_name,
                 "layer": footprints.layer,
-                "read": footprints.features.len(),
+                "read": report.read,
                 "built": report.built,
+                "repaired": report.repaired_features,
+                "skipped": report.skipped.len(),
                 "height_source_counts": counts,
             }),
         );
+        footprint_counts = Some(report);
     }
 
     bar.set_message("adding meshes");
@@ -340,9 +342,60 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
         &summary,
         &terrain,
         (dtm.rejected_cells(), args.plausible_heights),
+        footprint_counts.as_ref(),
         &args.out,
     );
     Ok(())
+}
+
+/// Refuses an --out that cannot hold the scene — a file, a path through a file, a folder where
+/// one of the scene's files goes — before anything is read, naming the path (it was "File
+/// exists" with exit 1 once the scene was built).
+fn check_out(out: &Path) -> Result<(), Failure> {
+    let file = out
+        .ancestors()
+        .find(|p| !p.as_os_str().is_empty() && std::fs::metadata(p).is_ok_and(|m| !m.is_dir()));
+    if let Some(file) = file {
+        let what = if file == out {
+            String::new()
+        } else {
+            format!(": '{}' in its path", file.display())
+        };
+        return Err(Failure::usage(format!(
+            "--out '{}'{what} is a file, not a folder; give a folder for the scene",
+            out.display()
+        )));
+    }
+    for name in [SCENE_GLB, SCENE_OBJ, OBJECTS_CSV, SCENE_JSON] {
+        let path = out.join(name);
+        if path.is_dir() {
+            return Err(Failure::usage(format!(
+                "--out '{}': '{}' is a folder where the scene's {name} goes; move it away",
+                out.display(),
+                path.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// One note per feature: its repairs, in order, joined by "; " (`repairs` holds a feature's
+/// repairs one after another).
+fn notes_per_feature(repairs: &[(String, String)]) -> Vec<FeatureNote> {
+    let mut notes: Vec<FeatureNote> = Vec::new();
+    for (name, what) in repairs {
+        match notes.last_mut() {
+            Some(note) if &note.feature_id == name => {
+                note.reason.push_str("; ");
+                note.reason.push_str(what);
+            }
+            _ => notes.push(FeatureNote {
+                feature_id: name.clone(),
+                reason: what.clone(),
+            }),
+        }
+    }
+    notes
 }
 
 /// Memory bytes per DTM cell of the window meshed: measured 155 at full refinement (the
@@ -515,11 +568,12 @@ fn inputs(args: &MeshArgs) -> Vec<String> {
 }
 
 /// `rejected`: the DTM cells read as nodata for want of a usable height, and the plausible
-/// range used.
+/// range used; `footprints`: what became of the footprints, with --buildings.
 fn print_summary(
     summary: &SceneSummary,
     terrain: &TerrainReport,
     rejected: (RejectedCells, [f64; 2]),
+    footprints: Option<&BuildingReport>,
     out: &Path,
 ) {
     let s = &summary.simplification;
@@ -530,47 +584,54 @@ fn print_summary(
         ),
         None => format!("{} m", s.max_error_m.unwrap_or_default()),
     };
-    println!(
+    summary!(
         "terrain    {} triangles, {} vertices; measured max error {:.3} m (bound {bound}); {} nodata cells in {} holes",
         terrain.triangles, terrain.vertices, terrain.max_error_m, terrain.nodata_cells, terrain.holes
     );
     let (cells, [lowest, highest]) = rejected;
     if cells.non_finite > 0 {
-        println!(
+        summary!(
             "  {} DTM cells hold NaN or an infinity that is not the band's nodata value: read as nodata",
             cells.non_finite
         );
     }
     if cells.implausible > 0 {
-        println!(
+        summary!(
             "  {} DTM cells hold heights outside [{lowest}, {highest}] m (--plausible-heights): read as nodata",
             cells.implausible
         );
     }
     let o = &summary.objects;
-    println!(
-        "objects    {} buildings, {} added; {} features repaired, {} skipped",
+    let footprints = footprints.map_or_else(String::new, |r| {
+        format!(
+            "; {} footprints read: {} built ({} after a repair), {} skipped",
+            r.read,
+            r.built,
+            r.repaired_features,
+            r.skipped.len()
+        )
+    });
+    summary!(
+        "objects    {} buildings, {} added{footprints}",
         o.buildings,
-        o.added,
-        summary.repaired.len(),
-        summary.skipped.len()
+        o.added
     );
     for (what, notes) in [
         ("skipped", &summary.skipped),
         ("repaired", &summary.repaired),
     ] {
         for n in notes.iter().take(MAX_LISTED) {
-            println!("  {what} {}: {}", n.feature_id, n.reason);
+            summary!("  {what} {}: {}", n.feature_id, n.reason);
         }
         if notes.len() > MAX_LISTED {
-            println!(
+            summary!(
                 "  … and {} more {what} (all in {SCENE_JSON})",
                 notes.len() - MAX_LISTED
             );
         }
     }
     let [x, y, z] = summary.origin;
-    println!(
+    summary!(
         "scene      {} triangles, {} vertices, {} objects; origin {x:.3}, {y:.3}, {z:.3} ({}) → {}",
         summary.triangles,
         summary.vertices,
