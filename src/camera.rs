@@ -6,6 +6,8 @@ use clap::Subcommand;
 use sitecast_calib::registration::registration_error;
 use sitecast_camera::{CameraFile, FileFormat};
 
+use sitecast_camera::number::Compact;
+
 use crate::failure::Failure;
 use crate::progress::summary;
 
@@ -120,23 +122,26 @@ fn describe(camera: &CameraFile) -> String {
     let [w, h] = m.image_size();
     let fov = |pixels: u32, f: f64| (2.0 * (0.5 * pixels as f64 / f).atan()).to_degrees();
     let d = m.distortion();
+    let n = |v: f64| Compact(v, Some(3));
+    // The skew and distortion as stored.
+    let k = |v: f64| Compact(v, None);
     let mut s = format!(
         "image        {w} × {h} px\n\
-         focal        fx {:.3}  fy {:.3} px (field of view {:.2}° × {:.2}°, undistorted)\n\
-         principal    cx {:.3}  cy {:.3} px  skew {}\n\
+         focal        fx {}  fy {} px (field of view {}° × {}°, undistorted)\n\
+         principal    cx {}  cy {} px  skew {}\n\
          distortion   k1 {}  k2 {}  p1 {}  p2 {}  k3 {}\n",
-        m.fx(),
-        m.fy(),
-        fov(w, m.fx()),
-        fov(h, m.fy()),
-        m.cx(),
-        m.cy(),
-        m.skew(),
-        d.k1,
-        d.k2,
-        d.p1,
-        d.p2,
-        d.k3
+        n(m.fx()),
+        n(m.fy()),
+        Compact(fov(w, m.fx()), Some(2)),
+        Compact(fov(h, m.fy()), Some(2)),
+        n(m.cx()),
+        n(m.cy()),
+        k(m.skew()),
+        k(d.k1),
+        k(d.k2),
+        k(d.p1),
+        k(d.p2),
+        k(d.k3)
     );
     match &camera.pose {
         Some(geo) => {

@@ -108,3 +108,27 @@ fn issue14_the_highway_camera_puts_the_lane_lines_a_lane_apart() {
         );
     }
 }
+
+/// Issue 15, point 13: a focal length of 1e308 was shown as a 309-digit number, in `camera
+/// show` and in the error of a negative one.
+#[test]
+fn issue15_huge_numbers_are_shown_as_they_are_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut camera = json(&site_camera());
+    camera["camera_matrix"][0][0] = serde_json::json!(1e308);
+    let huge = dir.path().join("huge.json");
+    std::fs::write(&huge, camera.to_string()).unwrap();
+    let out = sitecast!("camera", "show", &huge);
+    assert_success(&out);
+    assert!(stdout(&out).contains("fx 1.000e308 "), "{}", stdout(&out));
+    camera["camera_matrix"][0][0] = serde_json::json!(-1e308);
+    let negative = dir.path().join("negative.json");
+    std::fs::write(&negative, camera.to_string()).unwrap();
+    let out = sitecast!("camera", "show", &negative);
+    assert_bad_input(&out);
+    assert!(
+        stderr(&out).contains("fx = -1.000e308: focal lengths must be finite and > 0"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -17,7 +17,7 @@ pub enum CameraError {
     },
 
     /// An intrinsic or distortion parameter is out of range.
-    #[error("invalid camera parameter {name} = {value}: {reason}")]
+    #[error("invalid camera parameter {name} = {}: {reason}", crate::number::Compact(*value, None))]
     InvalidParameter {
         /// Parameter name: `fx`, `fy`, `cx`, `cy`, `skew`, `k1`, `k2`, `p1`, `p2` or `k3`.
         name: &'static str,

@@ -45,6 +45,7 @@
 mod error;
 pub mod file;
 pub mod model;
+pub mod number;
 pub mod opencv_yaml;
 pub mod pose;
 
