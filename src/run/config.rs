@@ -375,6 +375,44 @@ impl Config {
                 ));
             }
         }
+        self.check_footprint_keys()
+    }
+
+    /// The footprints' layer and the fields named for their heights exist, so that a typing
+    /// error is found before any step (mesh, which reads them, runs after calibrate).
+    fn check_footprint_keys(&self) -> Result<(), ConfigError> {
+        let sc = &self.site.scene;
+        let Some(buildings) = &sc.buildings else {
+            return Ok(());
+        };
+        let layer = sc.layer.as_ref();
+        let (name, fields) = sitecast_geo::footprint_fields(
+            &self.resolve(buildings.get_ref()),
+            layer.map(|l| l.get_ref().as_str()),
+        )
+        .map_err(|e| match layer {
+            Some(l) => self.key_error(&l.span(), "[scene] layer", e),
+            None => self.key_error(&buildings.span(), "[scene] buildings", e),
+        })?;
+        for (key, value) in [
+            ("[scene] height_field", &sc.height_field),
+            ("[scene] levels_field", &sc.levels_field),
+        ] {
+            if let Some(field) = value {
+                if !fields.iter().any(|f| f == field.get_ref()) {
+                    return Err(self.key_error(
+                        &field.span(),
+                        key,
+                        format!(
+                            "layer '{name}' of '{}' has no field '{}'; its fields: {}",
+                            self.resolve(buildings.get_ref()).display(),
+                            field.get_ref(),
+                            fields.join(", ")
+                        ),
+                    ));
+                }
+            }
+        }
         Ok(())
     }
 }

@@ -502,3 +502,40 @@ fn issue15_a_failed_step_is_recorded_as_failed() {
     );
     assert_eq!(record["steps"][1]["status"], "not_run");
 }
+
+/// Issue 15, point 9: a footprint layer or height field that does not exist was found by
+/// mesh, after calibrate ran; it is now refused before any step, with its key and line.
+#[test]
+fn issue15_a_missing_footprint_layer_or_field_is_refused_before_any_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = site_with_views(dir.path(), |_| {});
+    let text = std::fs::read_to_string(&toml).unwrap();
+    for (key_line, key, reason) in [
+        (
+            "layer = \"batiments\"",
+            "[scene] layer",
+            "no layer named 'batiments'; available layers: 'batiment'",
+        ),
+        (
+            "height_field = \"HAUTEUR_M\"",
+            "[scene] height_field",
+            "layer 'batiment' of",
+        ),
+    ] {
+        // Right after `[scene]` (line 13 of the bundled site.toml): line 14.
+        std::fs::write(
+            &toml,
+            text.replace("[scene]\n", &format!("[scene]\n{key_line}\n")),
+        )
+        .unwrap();
+        let run = dir.path().join("run");
+        let out = sitecast!("run", &toml, "--out", &run);
+        assert_bad_input(&out);
+        let message = stderr(&out);
+        assert!(
+            message.contains(&format!("line 14: {key}")) && message.contains(reason),
+            "{message}"
+        );
+        assert!(!run.exists(), "{key}: no step ran");
+    }
+}

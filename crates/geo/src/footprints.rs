@@ -192,55 +192,7 @@ pub fn read_footprints(
             ));
         }
     }
-    let ds = Dataset::open_ex(
-        path,
-        DatasetOptions {
-            open_flags: GdalOpenFlags::GDAL_OF_VECTOR | GdalOpenFlags::GDAL_OF_READONLY,
-            ..Default::default()
-        },
-    )
-    .map_err(|e| {
-        GeoError::vector(
-            path,
-            format!(
-                "cannot open as a vector source ({e}); check the path and that ogrinfo can read it"
-            ),
-        )
-    })?;
-    let names: Vec<String> = ds.layers().map(|l| l.name()).collect();
-    let list = || {
-        if names.is_empty() {
-            "none".to_string()
-        } else {
-            names
-                .iter()
-                .map(|n| format!("'{n}'"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        }
-    };
-    let layer_index = match layer {
-        Some(name) => names.iter().position(|n| n == name).ok_or_else(|| {
-            GeoError::vector(
-                path,
-                format!("no layer named '{name}'; available layers: {}", list()),
-            )
-        })?,
-        None => match names.len() {
-            1 => 0,
-            0 => return Err(GeoError::vector(path, "the source has no layers")),
-            _ => {
-                return Err(GeoError::vector(
-                    path,
-                    format!(
-                        "the source has several layers ({}); say which one to read",
-                        list()
-                    ),
-                ))
-            }
-        },
-    };
-    let layer_name = names[layer_index].clone();
+    let (ds, layer_index, layer_name) = open_layer(path, layer)?;
     let mut lyr = ds
         .layer(layer_index)
         .map_err(|e| GeoError::vector(path, format!("cannot open layer '{layer_name}': {e}")))?;
@@ -392,6 +344,80 @@ fn feature_name(id: Option<String>, fid: Option<u64>, read_before: usize) -> Str
         (None, Some(fid)) => format!("fid {fid}"),
         (None, None) => format!("feature {}", read_before + 1),
     }
+}
+
+/// The name of the layer [`read_footprints`] reads from `path` (`layer`, or the only one) and
+/// its attribute fields, without reading a feature: what a caller checks its options against
+/// (a height field the layer lacks) before any work.
+///
+/// # Errors
+/// As [`read_footprints`]: the source cannot be opened, has no such layer, or several layers
+/// and no `layer`.
+pub fn footprint_fields(
+    path: &Path,
+    layer: Option<&str>,
+) -> Result<(String, Vec<String>), GeoError> {
+    crate::gdal_messages::route_to_tracing();
+    let (ds, index, name) = open_layer(path, layer)?;
+    let lyr = ds
+        .layer(index)
+        .map_err(|e| GeoError::vector(path, format!("cannot open layer '{name}': {e}")))?;
+    let fields = lyr.defn().fields().map(|f| f.name()).collect();
+    Ok((name, fields))
+}
+
+/// Opens `path` as a vector source and chooses its layer: `layer`, or the only one.
+fn open_layer(path: &Path, layer: Option<&str>) -> Result<(Dataset, usize, String), GeoError> {
+    let ds = Dataset::open_ex(
+        path,
+        DatasetOptions {
+            open_flags: GdalOpenFlags::GDAL_OF_VECTOR | GdalOpenFlags::GDAL_OF_READONLY,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| {
+        GeoError::vector(
+            path,
+            format!(
+                "cannot open as a vector source ({e}); check the path and that ogrinfo can read it"
+            ),
+        )
+    })?;
+    let names: Vec<String> = ds.layers().map(|l| l.name()).collect();
+    let list = || {
+        if names.is_empty() {
+            "none".to_string()
+        } else {
+            names
+                .iter()
+                .map(|n| format!("'{n}'"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+    };
+    let layer_index = match layer {
+        Some(name) => names.iter().position(|n| n == name).ok_or_else(|| {
+            GeoError::vector(
+                path,
+                format!("no layer named '{name}'; available layers: {}", list()),
+            )
+        })?,
+        None => match names.len() {
+            1 => 0,
+            0 => return Err(GeoError::vector(path, "the source has no layers")),
+            _ => {
+                return Err(GeoError::vector(
+                    path,
+                    format!(
+                        "the source has several layers ({}); say which one to read",
+                        list()
+                    ),
+                ))
+            }
+        },
+    };
+    let layer_name = names[layer_index].clone();
+    Ok((ds, layer_index, layer_name))
 }
 
 fn attr_value(v: Option<FieldValue>) -> AttrValue {

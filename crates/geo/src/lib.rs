@@ -46,7 +46,7 @@ pub use crs::{Bounds2, Crs, Transformer};
 pub use dtm::{Dtm, DtmReadOptions, Reprojection};
 pub use error::GeoError;
 pub use footprints::{
-    read_footprints, AttrValue, Footprint, FootprintSet, Polygon, SkippedFeature,
+    footprint_fields, read_footprints, AttrValue, Footprint, FootprintSet, Polygon, SkippedFeature,
 };
 pub use geodesy::{ecef_to_geodetic, geodetic_to_ecef, Ellipsoid, EnuFrame, Geodetic};
 pub use local_frame::LocalFrame;
