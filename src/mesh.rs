@@ -249,7 +249,7 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
     let mut footprint_counts = None;
     let mut details = Map::new();
     details.insert("dtm".into(), dtm_json(&dtm, &args.dtm));
-    details.insert("terrain".into(), terrain_json(&terrain));
+    details.insert("terrain".into(), terrain_json(&terrain, &dtm));
     if let Some(path) = &args.buildings {
         bar.set_message("extruding the buildings");
         let window =
@@ -340,7 +340,7 @@ pub fn run(args: MeshArgs, ui: &Ui) -> Result<(), Failure> {
     bar.finish_and_clear();
     print_summary(
         &summary,
-        &terrain,
+        (&terrain, &error_reference(&dtm)),
         (dtm.rejected_cells(), args.plausible_heights),
         footprint_counts.as_ref(),
         &args.out,
@@ -547,11 +547,28 @@ fn terrain_object(mesh: &Mesh, frame: &LocalFrame, dtm: &Path) -> ObjectInfo {
     }
 }
 
-fn terrain_json(t: &TerrainReport) -> Value {
+/// What the terrain's error is measured against: the DTM's own cells, or, for a DTM in another
+/// CRS, the grid it was warped to — whose bilinear resampling of the source samples is not
+/// counted in the error (issue 15 measured 5.96 m against a real 3″ DEM's samples with
+/// --max-error 1.0).
+fn error_reference(dtm: &Dtm) -> String {
+    let code = |c: &Crs| c.authority_code().unwrap_or_else(|| c.name());
+    match dtm.reprojection() {
+        None => "the DTM's cells".to_string(),
+        Some(r) => format!(
+            "the DTM warped from {} to {} (bilinear), not its source samples",
+            code(&r.source_crs),
+            code(dtm.crs())
+        ),
+    }
+}
+
+fn terrain_json(t: &TerrainReport, dtm: &Dtm) -> Value {
     json!({
         "triangles": t.triangles,
         "vertices": t.vertices,
         "max_error_m": t.max_error_m,
+        "max_error_against": error_reference(dtm),
         "nodata_cells": t.nodata_cells,
         "holes": t.holes,
         "seconds": t.seconds,
@@ -567,11 +584,12 @@ fn inputs(args: &MeshArgs) -> Vec<String> {
         .collect()
 }
 
-/// `rejected`: the DTM cells read as nodata for want of a usable height, and the plausible
+/// `error_against`: what the terrain error is measured against; `rejected`: the DTM cells read
+/// as nodata for want of a usable height, and the plausible
 /// range used; `footprints`: what became of the footprints, with --buildings.
 fn print_summary(
     summary: &SceneSummary,
-    terrain: &TerrainReport,
+    (terrain, error_against): (&TerrainReport, &str),
     rejected: (RejectedCells, [f64; 2]),
     footprints: Option<&BuildingReport>,
     out: &Path,
@@ -585,8 +603,8 @@ fn print_summary(
         None => format!("{} m", s.max_error_m.unwrap_or_default()),
     };
     summary!(
-        "terrain    {} triangles, {} vertices; measured max error {:.3} m (bound {bound}); {} nodata cells in {} holes",
-        terrain.triangles, terrain.vertices, terrain.max_error_m, terrain.nodata_cells, terrain.holes
+        "terrain    {} triangles, {} vertices; measured max error {:.3} m against {} (bound {bound}); {} nodata cells in {} holes",
+        terrain.triangles, terrain.vertices, terrain.max_error_m, error_against, terrain.nodata_cells, terrain.holes
     );
     let (cells, [lowest, highest]) = rejected;
     if cells.non_finite > 0 {

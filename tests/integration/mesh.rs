@@ -284,6 +284,15 @@ fn issue4_mesh_reprojects_a_dtm_in_another_crs() {
     assert_eq!(d["crs"], "EPSG:32631");
     assert_eq!(d["resampling"], "bilinear");
     assert!(d["vertical_warning"].is_null());
+    // Issue 15, point 14: the terrain error is said to hold against the warped grid, not the
+    // source samples, in scene.json and on the console.
+    let against = "the DTM warped from EPSG:32631 to EPSG:2154 (bilinear), not its source samples";
+    assert_eq!(summary["terrain"]["max_error_against"], against);
+    assert!(
+        stdout(&out).contains(&format!("m against {against} (bound")),
+        "{}",
+        stdout(&out)
+    );
     // The DTM's native 5 m, in Lambert-93 metres.
     for s in d["cell_size"].as_array().unwrap() {
         assert!((s.as_f64().unwrap() - 5.0).abs() < 0.01, "{d}");
