@@ -461,3 +461,62 @@ fn added_gltf_applies_node_transforms_and_turns_y_up_into_z_up() {
     std::fs::write(&bad, "solid").unwrap();
     assert_names(&read_added_mesh(&bad, at, &frame, 4).unwrap_err(), &bad);
 }
+
+/// One triangle as glTF JSON, its buffer inline, with `primitive` as its only primitive.
+fn inline_triangle_gltf(primitive: Value) -> String {
+    json!({
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [primitive]}],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+             "min": [0, 0, 0], "max": [1, 1, 0]},
+            {"bufferView": 1, "componentType": 5126, "count": 1, "type": "SCALAR"}],
+        "bufferViews": [{"buffer": 0, "byteLength": 36}, {"buffer": 0, "byteOffset": 36, "byteLength": 4}],
+        "buffers": [{"byteLength": 40, "uri": "data:application/octet-stream;base64,\
+AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAAAAA=="}],
+    })
+    .to_string()
+}
+
+/// Found by fuzzing: the gltf crate panicked (an index out of bounds in its validation) on a
+/// primitive whose POSITION names an accessor the file does not have.
+#[test]
+fn issue15_a_gltf_naming_a_missing_accessor_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = inline_triangle_gltf(json!({"attributes": {"POSITION": 9}}));
+    let frame = LocalFrame::at(Point3::from(ORIGIN));
+    for name in ["bridge.gltf", "scene.glb"] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, &text).unwrap();
+        let err = if name == "scene.glb" {
+            read_glb(&path).unwrap_err()
+        } else {
+            read_added_mesh(&path, ORIGIN, &frame, 4).unwrap_err()
+        };
+        assert_names(&err, &path);
+        assert!(
+            err.to_string().contains("names accessor 9, the file has 2"),
+            "{err}"
+        );
+    }
+}
+
+/// Found by fuzzing: the gltf crate's reader reached `unreachable!()` on float indices.
+#[test]
+fn issue15_a_gltf_with_float_indices_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bridge.gltf");
+    let text = inline_triangle_gltf(json!({"attributes": {"POSITION": 0}, "indices": 1}));
+    std::fs::write(&path, text).unwrap();
+    let frame = LocalFrame::at(Point3::from(ORIGIN));
+    let err = read_added_mesh(&path, ORIGIN, &frame, 4).unwrap_err();
+    assert_names(&err, &path);
+    assert!(
+        err.to_string()
+            .contains("the indices are F32 Scalar, glTF requires unsigned scalars"),
+        "{err}"
+    );
+}

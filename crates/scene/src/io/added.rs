@@ -15,7 +15,7 @@ use nalgebra::{Matrix4, Point3, Vector3};
 use sitecast_geo::LocalFrame;
 
 use super::obj::{load_obj_text, model_mesh};
-use super::{check_read, extension, read_error};
+use super::{check_read, extension, gltf_input, read_error};
 use crate::error::SceneError;
 use crate::mesh::{Mesh, ObjectInfo, ObjectKind, NO_OBJECT};
 
@@ -131,8 +131,11 @@ fn read_obj_points(path: &Path) -> Result<Points, SceneError> {
 
 /// Every triangle primitive of the default scene (or the first), node transforms applied.
 fn read_gltf_points(path: &Path) -> Result<Points, SceneError> {
-    let (document, buffers, _images) = gltf::import(path)
-        .map_err(|e| read_error(path, format!("cannot load the glTF file: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| read_error(path, e.to_string()))?;
+    let gltf = gltf_input::parse(&bytes).map_err(|reason| read_error(path, reason))?;
+    let buffers = gltf::import_buffers(&gltf.document, path.parent(), gltf.blob)
+        .map_err(|e| read_error(path, format!("cannot load the glTF file's buffers: {e}")))?;
+    let document = gltf.document;
     let scene = document
         .default_scene()
         .or_else(|| document.scenes().next())
@@ -169,6 +172,7 @@ fn add_primitive(
     out: &mut Points,
 ) -> Result<(), String> {
     use gltf::mesh::Mode;
+    gltf_input::check_types(primitive)?;
     let reader = primitive.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
     let positions: Vec<[f32; 3]> = reader
         .read_positions()

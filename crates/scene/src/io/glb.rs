@@ -21,7 +21,9 @@ use std::path::Path;
 use gltf::mesh::Semantic;
 use serde_json::{json, Value};
 
-use super::{check_read, check_writable, objects_for, read_error, write_atomic, write_error};
+use super::{
+    check_read, check_writable, gltf_input, objects_for, read_error, write_atomic, write_error,
+};
 use crate::error::SceneError;
 use crate::mesh::{Mesh, Scene};
 
@@ -188,8 +190,7 @@ fn glb_container(document: &Value, mut bin: Vec<u8>) -> Vec<u8> {
 /// present (else ids only: 1 terrain, others added).
 pub fn read_glb(path: &Path) -> Result<Scene, SceneError> {
     let bytes = std::fs::read(path).map_err(|e| read_error(path, e.to_string()))?;
-    let gltf = gltf::Gltf::from_slice(&bytes)
-        .map_err(|e| read_error(path, format!("not a valid glTF file: {e}")))?;
+    let gltf = gltf_input::parse(&bytes).map_err(|reason| read_error(path, reason))?;
     let blob = gltf.blob.as_deref();
 
     let mesh_nodes: Vec<_> = gltf.nodes().filter(|n| n.mesh().is_some()).collect();
@@ -253,6 +254,7 @@ fn read_primitive(primitive: &gltf::Primitive, blob: Option<&[u8]>) -> Result<Me
     if primitive.mode() != gltf::mesh::Mode::Triangles {
         return Err(format!("mode {:?}, expected triangles", primitive.mode()));
     }
+    gltf_input::check_types(primitive)?;
     let reader = primitive.reader(buffer_data);
     let positions: Vec<[f32; 3]> = reader
         .read_positions()

@@ -43,6 +43,7 @@
 
 mod added;
 mod glb;
+mod gltf_input;
 mod obj;
 mod objects_csv;
 mod scene_json;
