@@ -48,6 +48,8 @@
 mod charts;
 mod embed;
 mod error;
+#[cfg(test)]
+mod fuzz;
 mod html;
 mod inputs;
 mod page;
