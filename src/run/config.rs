@@ -432,6 +432,9 @@ pub enum CalibrationSource {
 }
 
 #[cfg(test)]
+mod fuzz;
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
