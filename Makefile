@@ -10,7 +10,7 @@ DEB_PACKAGES := libgdal-dev gdal-bin pkg-config gcc g++ libc6-dev make
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEMO_DIR ?= out/demo
 
-.PHONY: demo test deps lint fixtures peers bench-calib bench-scene bench-depth bench-lambertian bench-estimate table1 validate
+.PHONY: demo test deps lint fuzz fixtures peers bench-calib bench-scene bench-depth bench-lambertian bench-estimate table1 validate
 
 # Installs the Debian packages of $(1) that are missing.
 define install_missing
@@ -51,6 +51,17 @@ test: deps
 lint: deps
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
+
+# Fuzzing (issue 15, crates/fuzzing): every parser and reader on FUZZ_ITERATIONS mutated and
+# random inputs each; `make test` runs the same campaigns with 2000 inputs. Not part of
+# `make test`: the GDAL and file-based campaigns take minutes to hours (README, "Fuzzing").
+FUZZ_ITERATIONS ?= 1000000
+FUZZ := SITECAST_FUZZ_ITERATIONS=$(FUZZ_ITERATIONS) $(CARGO) test --release --locked
+fuzz: deps
+	$(FUZZ) -p sitecast-camera -p sitecast-calib -p sitecast-visibility -p sitecast-scene \
+	  -p sitecast-geo --test fuzz -- fuzz_ --nocapture
+	$(FUZZ) -p sitecast-report --lib -- fuzz_ --nocapture
+	$(FUZZ) -p sitecast --bin sitecast -- fuzz_ --nocapture
 
 # Regenerate the committed fixtures (deterministic: the same seed writes the same files).
 # The series is 426×240 PNG (JPEG's blocking biases the contrast descriptor), the target
