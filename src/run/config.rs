@@ -426,6 +426,9 @@ pub enum CalibrationSource {
 }
 
 #[cfg(test)]
+mod fuzz;
+
+#[cfg(test)]
 mod tests {
     use super::super::steps::{plan, Layout};
     use super::*;
