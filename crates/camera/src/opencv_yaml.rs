@@ -382,10 +382,12 @@ fn parse_matrix(body: &str) -> Result<Matrix, String> {
             "dt \"{dt}\" is not supported: only d (double) and f (float) matrices are read"
         ));
     }
-    if data.len() != rows * cols {
+    // rows × cols of huge numbers overflows: such a matrix cannot match any data.
+    let needed = rows.checked_mul(cols);
+    if needed != Some(data.len()) {
         return Err(format!(
             "rows x cols = {rows}x{cols} needs {} values, data has {}",
-            rows * cols,
+            needed.map_or_else(|| "more".to_string(), |n| n.to_string()),
             data.len()
         ));
     }
@@ -536,6 +538,20 @@ mod tests {
             let back: f64 = format_double(x).parse().unwrap();
             assert_eq!(back.to_bits(), x.to_bits(), "{x}");
         }
+    }
+
+    /// Issue 15 (found by fuzzing): rows × cols overflowed (a panic in a debug build).
+    #[test]
+    fn issue15_a_matrix_too_large_to_count_is_an_error() {
+        let Err(err) =
+            parse_matrix("\n  rows: 9223372036854775808\n  cols: 3\n  dt: f\n  data: [ 1, 2 ]\n")
+        else {
+            panic!("a matrix of 2^63 × 3 values was read");
+        };
+        assert_eq!(
+            err,
+            "rows x cols = 9223372036854775808x3 needs more values, data has 2"
+        );
     }
 
     #[test]

@@ -520,3 +520,23 @@ fn issue15_a_gltf_with_float_indices_is_an_error() {
         "{err}"
     );
 }
+
+/// Found by fuzzing: a glb declaring a length shorter than its own 12-byte header made the
+/// gltf crate subtract with overflow (a panic in a debug build).
+#[test]
+fn issue15_a_glb_declaring_less_than_its_header_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scene.glb");
+    let mut bytes = b"glTF".to_vec();
+    bytes.extend_from_slice(&2u32.to_le_bytes());
+    bytes.extend_from_slice(&4u32.to_le_bytes());
+    bytes.extend_from_slice(&[0; 20]);
+    std::fs::write(&path, &bytes).unwrap();
+    let err = read_glb(&path).unwrap_err();
+    assert_names(&err, &path);
+    assert!(
+        err.to_string()
+            .contains("the glb header declares 4 bytes, less than the header's own 12"),
+        "{err}"
+    );
+}
