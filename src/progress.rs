@@ -38,22 +38,24 @@ macro_rules! warning {
 }
 pub(crate) use warning;
 
-/// The user interface of a run: whether progress is shown.
+/// The user interface of a run: made once, by [`Ui::new`], which records `-q` for everything
+/// this module shows.
 pub struct Ui {
-    quiet: bool,
+    /// Only [`Ui::new`] makes a `Ui`, so `-q` is recorded before anything is shown.
+    _recorded: (),
 }
 
 impl Ui {
     /// `quiet` hides every progress display, summary and warning.
     pub fn new(quiet: bool) -> Self {
         QUIET.store(quiet, Ordering::Relaxed);
-        Ui { quiet }
+        Ui { _recorded: () }
     }
 
     /// A spinner for a step of unknown length; call `finish_and_clear` when done. indicatif
     /// draws nothing when stderr is not a terminal, so logs and CI output stay clean.
     pub fn step(&self, message: &str) -> ProgressBar {
-        if self.quiet {
+        if !shown() {
             return ProgressBar::hidden();
         }
         let bar = ProgressBar::new_spinner().with_message(message.to_string());
@@ -68,7 +70,7 @@ impl Ui {
     /// A bar counting `len` items of a long loop (e.g. images of a series); hidden when quiet
     /// or not on a terminal.
     pub fn bar(&self, len: u64, message: &str) -> ProgressBar {
-        if self.quiet {
+        if !shown() {
             return ProgressBar::hidden();
         }
         let bar = ProgressBar::new(len).with_message(message.to_string());
@@ -82,7 +84,7 @@ impl Ui {
     /// The pipeline's one display: a spinner with the current step and the count of steps
     /// done; finished steps are printed above it with `println`.
     pub fn stages(&self, len: u64) -> ProgressBar {
-        if self.quiet {
+        if !shown() {
             return ProgressBar::hidden();
         }
         let bar = ProgressBar::new(len);
@@ -97,7 +99,7 @@ impl Ui {
     /// A line of progress news above `bar` (on stderr as such when the bar is not drawn),
     /// nothing when quiet.
     pub fn note(&self, bar: &ProgressBar, line: String) {
-        if self.quiet {
+        if !shown() {
         } else if bar.is_hidden() {
             eprintln!("{line}");
         } else {
